@@ -1,0 +1,89 @@
+//! # xtask
+//!
+//! The task runner of the segslam workspace (`cargo xtask <task>`, always in release mode,
+//! see `.cargo/config.toml`). A thin command-line layer over the library crates: flags,
+//! progress bars and files; no algorithm lives here.
+//!
+//! `cargo xtask` with no arguments lists the tasks and says which are built.
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+/// segslam's task runner.
+#[derive(Debug, Parser)]
+#[command(name = "cargo xtask", about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    task: Option<Task>,
+}
+
+/// The tasks.
+#[derive(Debug, Subcommand)]
+enum Task {
+    /// The README's main job: simulate the `loop` world, run SLAM with shape constraints,
+    /// print the summary and write the outputs (no data needed).
+    Demo,
+    /// Run SLAM on a dataset, a log file or a simulated world.
+    Run,
+    /// Reproduce the paper's Section 2 figures (inconsistency study).
+    Reproduce,
+    /// Simulate a built-in world and write a CARMEN log with ground truth.
+    Sim,
+    /// Evaluate a trajectory against a relations file (Kümmerle et al. 2009).
+    Eval,
+}
+
+impl Task {
+    /// Every task with whether it is built yet and, if not, the issue that builds it.
+    const ALL: &'static [(&'static str, Option<&'static str>)] = &[
+        ("demo", Some("issue 7: segment SLAM end to end")),
+        ("run", Some("issue 7: segment SLAM end to end")),
+        ("reproduce", Some("issue 3: reproduce the paper's inconsistency study")),
+        ("sim", Some("issue 4: indoor world simulator and segment extraction")),
+        ("eval", Some("issue 6: io and the relations metric")),
+    ];
+}
+
+fn list_tasks() {
+    println!("cargo xtask <task>: the tasks of the segslam workspace\n");
+    for (name, pending) in Task::ALL {
+        match pending {
+            None => println!("  {name:<10} built"),
+            Some(issue) => println!("  {name:<10} NOT BUILT YET ({issue})"),
+        }
+    }
+}
+
+fn not_built(name: &str) -> Result<()> {
+    let issue = Task::ALL
+        .iter()
+        .find(|(n, _)| *n == name)
+        .and_then(|(_, pending)| *pending)
+        .unwrap_or("a later issue");
+    println!("`cargo xtask {name}` is not built yet ({issue}).\n");
+    list_tasks();
+    Ok(())
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.task {
+        None => {
+            list_tasks();
+            Ok(())
+        }
+        Some(Task::Demo) => {
+            println!(
+                "The demo (simulated `loop` world, EKF-SLAM with shape constraints) is not built \
+                 yet: it lands with issue 7. Only the geometry crate is built so far; run the \
+                 tests with `cargo test --workspace`.\n"
+            );
+            list_tasks();
+            Ok(())
+        }
+        Some(Task::Run) => not_built("run"),
+        Some(Task::Reproduce) => not_built("reproduce"),
+        Some(Task::Sim) => not_built("sim"),
+        Some(Task::Eval) => not_built("eval"),
+    }
+}
