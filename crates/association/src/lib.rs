@@ -5,13 +5,51 @@
 //! An estimator exposes what association needs through the [`CompatibilityModel`] trait
 //! (this crate never depends on estimators); an [`Associator`] reads the model and returns a
 //! [`Hypothesis`]: for each observation, the map feature it pairs with, or none (a new
-//! feature).
+//! feature, or a spurious observation).
 //!
-//! **Built so far:** the contract ([`CompatibilityModel`], [`Associator`], [`Hypothesis`]) and
-//! the [`KnownCorrespondences`] associator used by simulations with ground-truth identities.
-//! **Not built yet** (issue "Data association: individual compatibility, nearest neighbour and
-//! a true JCBB"): individual compatibility gating, nearest neighbour, and Joint Compatibility
-//! Branch and Bound with an incrementally grown Cholesky factor.
+//! | associator | what it does |
+//! |---|---|
+//! | [`KnownCorrespondences`] | ground-truth identities ([`CompatibilityModel::known_feature`]), simulations |
+//! | [`NearestNeighbour`] | each observation to its closest individually compatible feature (optionally one-to-one) |
+//! | [`Jcbb`] | Joint Compatibility Branch and Bound: the largest jointly compatible hypothesis |
+//! | [`Exhaustive`] | JCBB's search space enumerated without bounds: the reference for tests |
+//!
+//! The building blocks are public too: the individual [`Gate`] (geometric gate, then
+//! `hᵀ S⁻¹ h < χ²(dim, α)`, paper Eq. 11), and [`JointCompatibility`], the joint innovation
+//! covariance's Cholesky factor grown by a bordered update per pairing, with
+//! [`joint_distance`] computing the same from scratch.
+//!
+//! ```
+//! use segslam_association::{Associator, Jcbb, JcbbConfig};
+//! # use segslam_association::{CompatibilityModel, Innovation, Pairing};
+//! # use nalgebra::{Matrix3, Vector3};
+//! # struct Model;
+//! # impl CompatibilityModel for Model {
+//! #     fn num_observations(&self) -> usize { 2 }
+//! #     fn num_features(&self) -> usize { 2 }
+//! #     fn innovation(&self, i: usize, j: usize) -> Option<Innovation> {
+//! #         let h = if i == j { 0.1 } else { 1.5 };
+//! #         let mut s = Matrix3::zeros();
+//! #         s[(0, 0)] = 1.0;
+//! #         Some(Innovation { dim: 1, h: Vector3::new(h, 0.0, 0.0), s })
+//! #     }
+//! #     fn cross_covariance(&self, _: Pairing, _: Pairing) -> Matrix3<f64> {
+//! #         let mut c = Matrix3::zeros();
+//! #         c[(0, 0)] = 0.9;
+//! #         c
+//! #     }
+//! # }
+//! # let model = Model;
+//! // `model` is what an estimator exposes (here two 1-d innovations, strongly correlated).
+//! let jcbb = Jcbb::new(JcbbConfig::paper())?;
+//! let outcome = jcbb.solve(&model)?;
+//! assert_eq!(outcome.hypothesis.pairings, vec![Some(0), Some(1)]);
+//! assert!(!outcome.budget_exhausted);
+//! // Or through the object-safe trait, as a run holds it:
+//! let boxed: Box<dyn Associator> = Box::new(jcbb);
+//! assert_eq!(boxed.associate(&model)?.num_paired(), 2);
+//! # Ok::<(), segslam_association::AssociationError>(())
+//! ```
 //!
 //! ## The contract
 //!
@@ -26,197 +64,60 @@
 //!   3-vectors and 3x3 matrices with only the leading `dim` rows/columns meaningful.
 //! - The cross covariance of two pairings `a = (i, j)`, `b = (k, l)` with `i ≠ k` is
 //!   `E[h_a h_bᵀ] = H_x,a P H_x,bᵀ` (the observations' noises are independent): what joint
-//!   compatibility needs to grow the joint innovation covariance one pairing at a time.
+//!   compatibility needs to grow the joint innovation covariance one pairing at a time. `j`
+//!   and `l` may be the same feature.
 //! - The frame is the model's business (world for a global EKF, the robot or a local frame for
 //!   others): innovations are frame-free constraint values.
+//! - Associators check what the model returns (dimensions, finiteness, symmetry) and answer
+//!   [`AssociationError::Model`] naming the pair when it is broken. A covariance that is not
+//!   positive definite (individual or joint) is not an error: the pairing is incompatible.
+//!
+//! ## Joint compatibility, in short
+//!
+//! For a hypothesis with pairings `a_1 … a_k`, the joint innovation `H` stacks their `h`, its
+//! covariance `C` has the `S_a` on the diagonal and the cross covariances off it, and the
+//! hypothesis is jointly compatible when `D² = Hᵀ C⁻¹ H < χ²(Σ dim, α)`. [`Jcbb`] searches
+//! depth first for the hypothesis with most pairings (ties: lower `D²`), testing every node
+//! with its own degrees of freedom, growing `chol(C)` by one bordered block per pairing and
+//! `D²` by `|M⁻¹(h_p − Xᵀ y)|²` (`O(k²)` per node, see [`joint`]), with a node budget and a
+//! deterministic fallback (see [`jcbb`]).
+//!
+//! Weaknesses of public JCBBs that this one avoids, each covered by a test: no joint test at
+//! the nodes (only individual gates, the joint distance used only to break ties); angular
+//! innovations not wrapped; a fixed `dim · k` degrees of freedom that is wrong for mixed
+//! dimensions; the joint covariance refactored from scratch (or inverted) at every node; a
+//! bound that counts candidate pairs instead of observations that can still pair; a panic or
+//! `NaN` when the joint covariance is not positive definite.
+//!
+//! ## Features
+//!
+//! - `synthetic`: [`synthetic`] compatibility models (a dense linear-Gaussian model and a
+//!   dense SPMap segment EKF with segment overlap as the geometric gate) and seeded scenario
+//!   generators, for tests, benchmarks and examples. Off by default; needs `rand`.
+//!
+//! ## Speed
+//!
+//! `cargo bench -p segslam-benches --bench association` measures
+//! `association/jcbb/<observations>x<features>` on simulated segment maps (gating included);
+//! the numbers are in the workspace README.
 
-use nalgebra::{Matrix3, Vector3};
-use serde::{Deserialize, Serialize};
+mod contract;
+mod exhaustive;
+mod gating;
+pub mod jcbb;
+pub mod joint;
+mod nn;
+#[cfg(feature = "synthetic")]
+pub mod synthetic;
 
-/// One pairing: observation `observation` with map feature `feature`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-pub struct Pairing {
-    /// Index of the observation, `0..num_observations()`.
-    pub observation: usize,
-    /// Index of the map feature, `0..num_features()`.
-    pub feature: usize,
-}
-
-/// The innovation of one pairing and its covariance (padded to 3).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Innovation {
-    /// Dimension of the innovation (1 to 3).
-    pub dim: usize,
-    /// The innovation `h` (angular rows wrapped), entries `dim..3` zero.
-    pub h: Vector3<f64>,
-    /// Its covariance `S` (symmetric), the `dim x dim` block meaningful, the rest zero.
-    pub s: Matrix3<f64>,
-}
-
-/// What an estimator exposes for data association. See the crate docs for the contract.
-pub trait CompatibilityModel {
-    /// Number of observed features in this scan.
-    fn num_observations(&self) -> usize;
-
-    /// Number of map features that may be paired.
-    fn num_features(&self) -> usize;
-
-    /// The innovation of pairing observation `observation` with map feature `feature`, or
-    /// `None` when the two cannot pair at all (different kinds).
-    fn innovation(&self, observation: usize, feature: usize) -> Option<Innovation>;
-
-    /// The cross covariance `E[h_a h_bᵀ]` of the innovations of two pairings of different
-    /// observations (`a.dim x b.dim`, padded).
-    fn cross_covariance(&self, a: Pairing, b: Pairing) -> Matrix3<f64>;
-
-    /// An optional geometric gate, applied before the statistical one (for segments: the
-    /// observed segment overlaps the map segment's extent). Defaults to always open.
-    fn geometric_gate(&self, _observation: usize, _feature: usize) -> bool {
-        true
-    }
-
-    /// The map feature that observation `observation` is known to be (ground truth in
-    /// simulation), if known. Defaults to unknown.
-    fn known_feature(&self, _observation: usize) -> Option<usize> {
-        None
-    }
-}
-
-/// The result of an association: one entry per observation.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-pub struct Hypothesis {
-    /// For observation `i`, `pairings[i]` is the map feature it pairs with, or `None` (new
-    /// feature or spurious).
-    pub pairings: Vec<Option<usize>>,
-    /// Joint Mahalanobis distance `Hᵀ C⁻¹ H` of the accepted pairings (0 when none, or when the
-    /// associator does not compute it).
-    pub joint_distance: f64,
-    /// Search nodes explored (branch and bound), or pairs tested.
-    pub nodes: u64,
-}
-
-impl Hypothesis {
-    /// A hypothesis with no pairings for `n` observations.
-    #[must_use]
-    pub fn empty(n: usize) -> Self {
-        Self { pairings: vec![None; n], joint_distance: 0.0, nodes: 0 }
-    }
-
-    /// Number of paired observations.
-    #[must_use]
-    pub fn num_paired(&self) -> usize {
-        self.pairings.iter().filter(|p| p.is_some()).count()
-    }
-
-    /// The accepted pairings, in observation order.
-    pub fn pairs(&self) -> impl Iterator<Item = Pairing> + '_ {
-        self.pairings
-            .iter()
-            .enumerate()
-            .filter_map(|(i, p)| p.map(|feature| Pairing { observation: i, feature }))
-    }
-
-    /// The observations left unpaired.
-    pub fn unpaired(&self) -> impl Iterator<Item = usize> + '_ {
-        self.pairings.iter().enumerate().filter(|(_, p)| p.is_none()).map(|(i, _)| i)
-    }
-}
-
-/// Errors of association.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[non_exhaustive]
-pub enum AssociationError {
-    /// A configuration value outside its valid range.
-    #[error("association config: {what} = {value} is outside {range}")]
-    Config {
-        /// Which parameter.
-        what: &'static str,
-        /// The offending value.
-        value: f64,
-        /// The valid range, in words.
-        range: &'static str,
-    },
-    /// The model returned something that breaks the contract.
-    #[error("compatibility model broke the contract: {0}")]
-    Model(String),
-}
-
-/// A data-association strategy. Object-safe, so that a run can hold `Box<dyn Associator>`.
-pub trait Associator {
-    /// A short name (`known`, `nn`, `jcbb`).
-    fn name(&self) -> &'static str;
-
-    /// Pairs the model's observations with its features.
-    ///
-    /// # Errors
-    /// [`AssociationError::Model`] when the model breaks the contract.
-    fn associate(&self, model: &dyn CompatibilityModel) -> Result<Hypothesis, AssociationError>;
-}
-
-/// Known correspondences: each observation pairs with
-/// [`CompatibilityModel::known_feature`], no test applied (simulation experiments).
-#[derive(Debug, Clone, Copy, Default)]
-pub struct KnownCorrespondences;
-
-impl Associator for KnownCorrespondences {
-    fn name(&self) -> &'static str {
-        "known"
-    }
-
-    fn associate(&self, model: &dyn CompatibilityModel) -> Result<Hypothesis, AssociationError> {
-        let n = model.num_observations();
-        let m = model.num_features();
-        let mut hyp = Hypothesis::empty(n);
-        for (i, slot) in hyp.pairings.iter_mut().enumerate() {
-            if let Some(j) = model.known_feature(i) {
-                if j >= m {
-                    return Err(AssociationError::Model(format!(
-                        "known feature {j} of observation {i} is out of range (0..{m})"
-                    )));
-                }
-                *slot = Some(j);
-            }
-        }
-        hyp.nodes = n as u64;
-        Ok(hyp)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    struct Toy {
-        known: Vec<Option<usize>>,
-        m: usize,
-    }
-
-    impl CompatibilityModel for Toy {
-        fn num_observations(&self) -> usize {
-            self.known.len()
-        }
-        fn num_features(&self) -> usize {
-            self.m
-        }
-        fn innovation(&self, _: usize, _: usize) -> Option<Innovation> {
-            None
-        }
-        fn cross_covariance(&self, _: Pairing, _: Pairing) -> Matrix3<f64> {
-            Matrix3::zeros()
-        }
-        fn known_feature(&self, i: usize) -> Option<usize> {
-            self.known[i]
-        }
-    }
-
-    #[test]
-    fn known_correspondences_follow_the_model() {
-        let toy = Toy { known: vec![Some(1), None, Some(0)], m: 2 };
-        let h = KnownCorrespondences.associate(&toy).expect("valid");
-        assert_eq!(h.pairings, vec![Some(1), None, Some(0)]);
-        assert_eq!(h.num_paired(), 2);
-        assert_eq!(h.unpaired().collect::<Vec<_>>(), vec![1]);
-        let bad = Toy { known: vec![Some(5)], m: 2 };
-        assert!(matches!(KnownCorrespondences.associate(&bad), Err(AssociationError::Model(_))));
-    }
-}
+pub use contract::{
+    AssociationError, Associator, CompatibilityModel, Hypothesis, Innovation, KnownCorrespondences,
+    Pairing,
+};
+pub use exhaustive::{Exhaustive, ExhaustiveConfig};
+pub use gating::{Candidate, Candidates, Gate, GateOutcome, GatingConfig, GatingStats};
+pub use jcbb::{
+    Jcbb, JcbbConfig, JcbbOutcome, NodeKind, NodeVisit, ObservationOrder, search_order,
+};
+pub use joint::{JointCompatibility, JointDistance, PD_RELATIVE_TOLERANCE, joint_distance};
+pub use nn::{NearestNeighbour, NnConfig, NnOutcome};
