@@ -132,9 +132,9 @@ impl JcbbConfig {
     /// The configuration used for the paper's runs: `α = 0.95` for the individual and the joint
     /// tests (the paper does not state its value; 0.95 is the common choice and this crate's
     /// default), segment overlap gate on, one-to-one pairings as in Neira & Tardós, fewest
-    /// candidates first, and a budget of 20 000 nodes. The budget bounds a pathological scan
-    /// to a few milliseconds (see the crate docs for measured node costs) while typical scans
-    /// need well under a hundred nodes.
+    /// candidates first, and a budget of 20 000 nodes. The budget bounds a pathological
+    /// 20-observation scan to about 18 ms (`association/jcbb-budget/20x200`, crate docs),
+    /// while simulated indoor scans of 10 to 20 observations need 12 to 36 nodes on average.
     #[must_use]
     pub const fn paper() -> Self {
         Self {

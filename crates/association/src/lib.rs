@@ -91,15 +91,30 @@
 //!
 //! ## Features
 //!
-//! - `synthetic`: [`synthetic`] compatibility models (a dense linear-Gaussian model and a
-//!   dense SPMap segment EKF with segment overlap as the geometric gate) and seeded scenario
-//!   generators, for tests, benchmarks and examples. Off by default; needs `rand`.
+//! - `synthetic`: the `synthetic` module of compatibility models (a dense linear-Gaussian
+//!   model and a dense SPMap segment EKF with segment overlap as the geometric gate) and
+//!   seeded scenario generators, for tests, benchmarks and examples. Off by default; brings
+//!   `rand`, `rand_chacha` and `rand_distr`.
 //!
 //! ## Speed
 //!
-//! `cargo bench -p segslam-benches --bench association` measures
-//! `association/jcbb/<observations>x<features>` on simulated segment maps (gating included);
-//! the numbers are in the workspace README.
+//! `cargo bench -p segslam-benches --bench association` (release, one scan per iteration,
+//! round-robin over 16 simulated indoor scans, gating included; 2-core AMD EPYC shared with
+//! other builds, load average about 4):
+//!
+//! | benchmark | median | nodes per scan |
+//! |---|---|---|
+//! | `association/jcbb/10x50` | 82 µs | 11.6 |
+//! | `association/jcbb/20x200` | 0.58 ms | 35.8 |
+//! | `association/jcbb/30x1000` | 3.1 ms | 702 |
+//! | `association/nn/20x200` | 0.50 ms | — |
+//! | `association/gating/20x200` | 0.49 ms | — |
+//! | `association/jcbb-budget/20x200` | 17.7 ms | 20 000 (budget exhausted) |
+//!
+//! The individual gate (`num_observations · num_features` geometric and chi-square tests)
+//! is most of a typical association; the search itself costs about 0.9 µs per node at 20
+//! observations (the budget case), so the paper preset's 20 000-node budget bounds a
+//! pathological 20-observation scan to about 18 ms.
 
 mod contract;
 mod exhaustive;

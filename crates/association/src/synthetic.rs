@@ -16,6 +16,8 @@
 //!
 //! Everything random takes a seed and uses `ChaCha8Rng`: the same seed gives the same model.
 
+use std::cell::RefCell;
+
 use nalgebra::{DMatrix, DVector, Matrix2, Matrix3, Vector2, Vector3};
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
@@ -357,10 +359,17 @@ pub fn random_linear_model(
 // ---------------------------------------------------------------------------------------------
 // Segment EKF model
 
+/// `(H_R, H_F)` of one pairing (padded).
+type RobotFeatureJacobians = (Matrix3<f64>, Matrix3<f64>);
+
 /// A dense SPMap EKF over the robot pose and map segments; see the module docs.
 ///
 /// State order: `p_R = (dx, dy, dθ)` of the robot at rows 0..3, then `p_Fj = (dy, dθ)` of map
 /// segment `j` at rows `3 + 2j..5 + 2j`.
+///
+/// Like an estimator would, it keeps the Jacobians `(H_R, H_F)` of the last innovation it
+/// computed for each pair, so that the cross covariances the joint test asks for next need no
+/// second linearisation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SegmentEkfModel {
     world_from_robot: Pose2,
@@ -369,6 +378,8 @@ pub struct SegmentEkfModel {
     observed_in_world: Vec<Segment>,
     covariance: DMatrix<f64>,
     overlap_margin: f64,
+    /// `(H_R, H_F)` per (observation, feature), filled by `innovation`.
+    jacobians: RefCell<Vec<Option<RobotFeatureJacobians>>>,
 }
 
 impl SegmentEkfModel {
@@ -410,6 +421,7 @@ impl SegmentEkfModel {
                 .ok_or_else(|| input(format!("observation {i} is not a segment with an extent")))?;
             observed_in_world.push(seg.in_frame(&world_from_robot));
         }
+        let jacobians = RefCell::new(vec![None; observations.len() * map.len()]);
         Ok(Self {
             world_from_robot,
             map,
@@ -417,6 +429,7 @@ impl SegmentEkfModel {
             observed_in_world,
             covariance,
             overlap_margin,
+            jacobians,
         })
     }
 
@@ -519,6 +532,7 @@ impl CompatibilityModel for SegmentEkfModel {
     fn innovation(&self, observation: usize, feature: usize) -> Option<Innovation> {
         let lin = self.linearize(observation, feature)?;
         let (H_R, H_F, H_E) = (lin.wrt_robot, lin.wrt_feature, lin.wrt_observation);
+        self.jacobians.borrow_mut()[observation * self.map.len() + feature] = Some((H_R, H_F));
         let P_RR = self.block(None, None);
         let P_RF = self.block(None, Some(feature));
         let P_FF = self.block(Some(feature), Some(feature));
@@ -534,12 +548,15 @@ impl CompatibilityModel for SegmentEkfModel {
 
     #[allow(non_snake_case, reason = "the paper's symbols")]
     fn cross_covariance(&self, a: Pairing, b: Pairing) -> Matrix3<f64> {
-        let (Some(la), Some(lb)) =
-            (self.linearize(a.observation, a.feature), self.linearize(b.observation, b.feature))
-        else {
+        let jacobians = |p: Pairing| {
+            let cached = self.jacobians.borrow()[p.observation * self.map.len() + p.feature];
+            cached.or_else(|| {
+                self.linearize(p.observation, p.feature).map(|l| (l.wrt_robot, l.wrt_feature))
+            })
+        };
+        let (Some((Ha_R, Ha_F)), Some((Hb_R, Hb_F))) = (jacobians(a), jacobians(b)) else {
             return Matrix3::zeros();
         };
-        let (Ha_R, Ha_F, Hb_R, Hb_F) = (la.wrt_robot, la.wrt_feature, lb.wrt_robot, lb.wrt_feature);
         Ha_R * self.block(None, None) * Hb_R.transpose()
             + Ha_R * self.block(None, Some(b.feature)) * Hb_F.transpose()
             + Ha_F * self.block(Some(a.feature), None) * Hb_R.transpose()
