@@ -71,8 +71,8 @@ pub struct Hypothesis {
     /// For observation `i`, `pairings[i]` is the map feature it pairs with, or `None` (new
     /// feature or spurious).
     pub pairings: Vec<Option<usize>>,
-    /// Joint Mahalanobis distance `Hᵀ C⁻¹ H` of the accepted pairings (0 when none, or when the
-    /// associator does not compute it).
+    /// Joint squared Mahalanobis distance `D² = Hᵀ C⁻¹ H` of the accepted pairings (0 when
+    /// none, or when the associator does not compute it).
     pub joint_distance: f64,
     /// Search nodes explored (branch and bound), or pairs tested.
     pub nodes: u64,

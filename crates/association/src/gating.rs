@@ -23,8 +23,10 @@ pub struct GatingConfig {
 impl GatingConfig {
     /// `α = 0.95` with the geometric gate on. The paper (Rodriguez-Losada et al. 2007) gives no
     /// `α`; 0.95 is the usual choice in the JCBB literature and the default fixed for this
-    /// crate. The geometric gate (segment overlap) is the paper's Section 3 rule that a
-    /// pairing must respect the segments' extents.
+    /// crate. The paper keeps segment extents outside the filter (symmetries and partiality of
+    /// segment observations) without spelling out a gate on them; for segments the model's
+    /// geometric gate is the overlap of the observation with the map segment's extent, the
+    /// rule this project fixed.
     #[must_use]
     pub const fn paper() -> Self {
         Self { confidence: 0.95, geometric: true }
