@@ -14,6 +14,9 @@
 //! | [`Jcbb`] | Joint Compatibility Branch and Bound: the largest jointly compatible hypothesis |
 //! | [`Exhaustive`] | JCBB's search space enumerated without bounds: the reference for tests |
 //!
+//! [`AssociatorConfig`] names one of them with its configuration (serde, `kind` tag) and builds
+//! it as a `Box<dyn Associator>`, for run configurations and command lines.
+//!
 //! The building blocks are public too: the individual [`Gate`] (geometric gate, then
 //! `hᵀ S⁻¹ h < χ²(dim, α)`, paper Eq. 11), and [`JointCompatibility`], the joint innovation
 //! covariance's Cholesky factor grown by a bordered update per pairing, with
@@ -122,6 +125,7 @@ mod gating;
 pub mod jcbb;
 pub mod joint;
 mod nn;
+mod select;
 #[cfg(feature = "synthetic")]
 pub mod synthetic;
 
@@ -136,3 +140,4 @@ pub use jcbb::{
 };
 pub use joint::{JointCompatibility, JointDistance, PD_RELATIVE_TOLERANCE, joint_distance};
 pub use nn::{NearestNeighbour, NnConfig, NnOutcome};
+pub use select::AssociatorConfig;
