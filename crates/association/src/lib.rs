@@ -85,13 +85,23 @@
 //! `D²` by `|M⁻¹(h_p − Xᵀ y)|²` (`O(k²)` per node, see [`joint`]), with a node budget and a
 //! deterministic fallback (see [`jcbb`]).
 //!
-//! Weaknesses of public JCBBs that this one avoids, each covered by a test: no joint test at
-//! the nodes (only individual gates, the joint distance used only to break ties); angular
-//! innovations not wrapped; a fixed `dim · k` degrees of freedom that is wrong for mixed
-//! dimensions; the joint covariance refactored from scratch (or inverted) at every node; a
-//! bound that counts candidate pairs instead of observations that can still pair; a panic or
-//! `NaN` when the joint covariance is not positive definite.
+//! Weaknesses of public JCBBs that this one avoids: no joint test at the nodes (only
+//! individual gates, the joint distance used only to break ties between complete hypotheses);
+//! angular innovations not wrapped; a fixed `dim · k` degrees of freedom, wrong for mixed
+//! dimensions; an innovation covariance without the observation noise; the joint covariance
+//! refactored from scratch (or inverted) at every node; a bound that sums candidate pairs
+//! instead of counting observations that can still pair; a panic or `NaN` when the joint
+//! covariance is not positive definite. The tests check each correctness point (joint test,
+//! wrap, degrees of freedom, the incremental factor against a fresh one at every node, non
+//! positive-definite covariances) and that JCBB finds what an exhaustive search finds.
 //!
+//! JCBB tests the joint hypothesis at every node, so its search space is the hypotheses whose
+//! every prefix (in search order) is jointly compatible. The chi-square threshold grows with
+//! the degrees of freedom, so a larger jointly compatible hypothesis with an incompatible
+//! prefix can exist: in 300 random problems of 6 observations and 10 features it did in 5
+//! (`cargo test -p segslam-association --test jcbb_exhaustive -- --nocapture`), as in Neira &
+//! Tardós' algorithm.
+
 //! ## Features
 //!
 //! - `synthetic`: the `synthetic` module of compatibility models (a dense linear-Gaussian
