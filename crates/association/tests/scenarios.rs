@@ -257,3 +257,34 @@ fn scenarios_and_outcomes_are_deterministic_per_seed() {
     assert_eq!(run(7), run(7));
     assert_ne!(run(7).0, run(8).0);
 }
+
+#[test]
+fn fewest_candidates_first_finds_a_good_bound_early() {
+    use segslam_association::ObservationOrder;
+    use segslam_association::synthetic::{RandomLinearConfig, random_linear_model};
+    let nodes = |order| {
+        let jcbb = Jcbb::new(JcbbConfig { order, ..JcbbConfig::unbounded() }).expect("valid");
+        let linear: u64 = (0..300)
+            .map(|seed| {
+                let model = random_linear_model(seed, &RandomLinearConfig::small()).expect("ok");
+                jcbb.solve(&model).expect("valid").hypothesis.nodes
+            })
+            .sum();
+        let scans: u64 = (0..10)
+            .map(|seed| {
+                let s =
+                    segment_scenario(seed, &SegmentScenarioConfig::indoor(20, 200)).expect("ok");
+                jcbb.solve(&s.model).expect("valid").hypothesis.nodes
+            })
+            .sum();
+        (linear, scans)
+    };
+    let given = nodes(ObservationOrder::Given);
+    let fewest = nodes(ObservationOrder::FewestCandidates);
+    println!(
+        "nodes explored, index order vs fewest candidates first: {} vs {} on 300 random \
+         problems, {} vs {} on 10 simulated 20x200 scans",
+        given.0, fewest.0, given.1, fewest.1
+    );
+    assert!(fewest.0 < given.0 && fewest.1 < given.1);
+}
