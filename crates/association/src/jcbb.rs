@@ -133,7 +133,7 @@ impl JcbbConfig {
     /// tests (the paper does not state its value; 0.95 is the common choice and this crate's
     /// default), segment overlap gate on, one-to-one pairings as in Neira & Tardós, fewest
     /// candidates first, and a budget of 20 000 nodes. The budget bounds a pathological
-    /// 20-observation scan to about 18 ms (`association/jcbb-budget/20x200`, crate docs),
+    /// 20-observation scan to about 20 ms (`association/jcbb-budget/20x200`, crate docs),
     /// while simulated indoor scans of 10 to 20 observations need 12 to 36 nodes on average.
     #[must_use]
     pub const fn paper() -> Self {

@@ -112,22 +112,22 @@
 //! ## Speed
 //!
 //! `cargo bench -p segslam-benches --bench association` (release, one scan per iteration,
-//! round-robin over 16 simulated indoor scans, gating included; 2-core AMD EPYC shared with
-//! other builds, load average about 4):
+//! round-robin over 16 simulated indoor scans, gating included), two runs on a 2-core AMD
+//! EPYC shared with other builds (load average 3 to 4), medians:
 //!
-//! | benchmark | median | nodes per scan |
-//! |---|---|---|
-//! | `association/jcbb/10x50` | 82 µs | 11.6 |
-//! | `association/jcbb/20x200` | 0.58 ms | 35.8 |
-//! | `association/jcbb/30x1000` | 3.1 ms | 702 |
-//! | `association/nn/20x200` | 0.50 ms | — |
-//! | `association/gating/20x200` | 0.49 ms | — |
-//! | `association/jcbb-budget/20x200` | 17.7 ms | 20 000 (budget exhausted) |
+//! | benchmark | run 1 | run 2 | nodes per scan |
+//! |---|---|---|---|
+//! | `association/jcbb/10x50` | 82 µs | 50 µs | 11.6 |
+//! | `association/jcbb/20x200` | 0.58 ms | 0.41 ms | 35.8 |
+//! | `association/jcbb/30x1000` | 3.1 ms | 2.3 ms | 702 |
+//! | `association/nn/20x200` | 0.50 ms | 0.65 ms | — |
+//! | `association/gating/20x200` | 0.49 ms | 0.50 ms | — |
+//! | `association/jcbb-budget/20x200` | 17.7 ms | 21.1 ms | 20 000 (budget exhausted) |
 //!
 //! The individual gate (`num_observations · num_features` geometric and chi-square tests)
-//! is most of a typical association; the search itself costs about 0.9 µs per node at 20
+//! is most of a typical association; the search itself costs about 1 µs per node at 20
 //! observations (the budget case), so the paper preset's 20 000-node budget bounds a
-//! pathological 20-observation scan to about 18 ms.
+//! pathological 20-observation scan to about 20 ms.
 
 mod contract;
 mod exhaustive;
