@@ -8,8 +8,10 @@
 //! - how often the prefix rule of JCBB (the joint test at every node) hides a larger jointly
 //!   compatible hypothesis (printed; JCBB never beats the unrestricted optimum).
 
+use std::cell::RefCell;
+
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngSeed};
+use proptest::test_runner::{Config, RngSeed, TestCaseError, TestRunner};
 use segslam_association::synthetic::{
     RandomLinearConfig, SegmentScenarioConfig, random_linear_model, segment_scenario,
 };
@@ -44,45 +46,85 @@ fn problem() -> impl Strategy<Value = (u64, RandomLinearConfig, bool, Observatio
         })
 }
 
-proptest! {
-    #![proptest_config(Config {
+/// One case: JCBB against the exhaustive search. Returns (observations with two or more
+/// candidates, exhaustive nodes, JCBB nodes).
+fn compare(
+    seed: u64,
+    config: &RandomLinearConfig,
+    one_to_one: bool,
+    order: ObservationOrder,
+) -> Result<(usize, u64, u64), TestCaseError> {
+    let model = random_linear_model(seed, config).expect("valid problem");
+    let jcbb_config = JcbbConfig { one_to_one, order, ..JcbbConfig::unbounded() };
+    let jcbb = Jcbb::new(jcbb_config).expect("valid");
+    let exhaustive =
+        Exhaustive::new(ExhaustiveConfig { jcbb: jcbb_config, ..ExhaustiveConfig::paper() })
+            .expect("valid");
+    let got = jcbb.solve(&model).expect("contract kept");
+    let want = exhaustive.associate(&model).expect("small problem");
+    prop_assert!(!got.budget_exhausted);
+    prop_assert_eq!(
+        got.hypothesis.num_paired(),
+        want.num_paired(),
+        "pairings: jcbb {:?} exhaustive {:?}",
+        got.hypothesis.pairings,
+        want.pairings
+    );
+    prop_assert!(
+        (got.hypothesis.joint_distance - want.joint_distance).abs() <= 1e-9,
+        "joint distance: jcbb {} exhaustive {}",
+        got.hypothesis.joint_distance,
+        want.joint_distance
+    );
+    // The returned hypothesis is what it claims: jointly compatible, at that distance.
+    let pairs: Vec<Pairing> = got.hypothesis.pairs().collect();
+    let scratch = joint_distance(&model, &pairs).expect("valid").expect("positive definite");
+    prop_assert!((scratch.distance - got.hypothesis.joint_distance).abs() <= 1e-9);
+    prop_assert_eq!(scratch.dof, got.dof);
+    if !pairs.is_empty() {
+        prop_assert!(scratch.distance < jcbb.joint_threshold(scratch.dof).expect("dof > 0"));
+    }
+    if one_to_one {
+        let mut features: Vec<usize> = pairs.iter().map(|p| p.feature).collect();
+        features.sort_unstable();
+        features.dedup();
+        prop_assert_eq!(features.len(), pairs.len(), "a feature paired twice");
+    }
+    let candidates = Gate::new(jcbb_config.gating).expect("valid").candidates(&model);
+    let candidates = candidates.expect("contract kept");
+    let ambiguous = (0..model.num_observations()).filter(|&i| candidates.of(i).len() >= 2).count();
+    Ok((ambiguous, want.nodes, got.hypothesis.nodes))
+}
+
+#[test]
+fn jcbb_equals_exhaustive_search() {
+    let config = Config {
         cases: CASES,
         rng_seed: RngSeed::Fixed(0x5e9_51a3),
         failure_persistence: None,
         ..Config::default()
-    })]
-
-    #[test]
-    fn jcbb_equals_exhaustive_search((seed, config, one_to_one, order) in problem()) {
-        let model = random_linear_model(seed, &config).expect("valid problem");
-        let jcbb_config = JcbbConfig { one_to_one, order, ..JcbbConfig::unbounded() };
-        let jcbb = Jcbb::new(jcbb_config).expect("valid");
-        let exhaustive =
-            Exhaustive::new(ExhaustiveConfig { jcbb: jcbb_config, ..ExhaustiveConfig::paper() })
-                .expect("valid");
-        let got = jcbb.solve(&model).expect("contract kept");
-        let want = exhaustive.associate(&model).expect("small problem");
-        prop_assert!(!got.budget_exhausted);
-        prop_assert_eq!(got.hypothesis.num_paired(), want.num_paired(), "pairings: jcbb {:?} exhaustive {:?}", got.hypothesis.pairings, want.pairings);
-        prop_assert!(
-            (got.hypothesis.joint_distance - want.joint_distance).abs() <= 1e-9,
-            "joint distance: jcbb {} exhaustive {}", got.hypothesis.joint_distance, want.joint_distance
-        );
-        // The returned hypothesis is what it claims: jointly compatible, at that distance.
-        let pairs: Vec<Pairing> = got.hypothesis.pairs().collect();
-        let scratch = joint_distance(&model, &pairs).expect("valid").expect("positive definite");
-        prop_assert!((scratch.distance - got.hypothesis.joint_distance).abs() <= 1e-9);
-        prop_assert_eq!(scratch.dof, got.dof);
-        if !pairs.is_empty() {
-            prop_assert!(scratch.distance < jcbb.joint_threshold(scratch.dof).expect("dof > 0"));
-        }
-        if one_to_one {
-            let mut features: Vec<usize> = pairs.iter().map(|p| p.feature).collect();
-            features.sort_unstable();
-            features.dedup();
-            prop_assert_eq!(features.len(), pairs.len(), "a feature paired twice");
-        }
+    };
+    let stats = RefCell::new((0u32, 0usize, 0u64, 0u64));
+    let mut runner = TestRunner::new(config);
+    let result = runner.run(&problem(), |(seed, config, one_to_one, order)| {
+        let (ambiguous, exhaustive_nodes, jcbb_nodes) = compare(seed, &config, one_to_one, order)?;
+        let mut s = stats.borrow_mut();
+        s.0 += u32::from(ambiguous > 0);
+        s.1 += ambiguous;
+        s.2 += exhaustive_nodes;
+        s.3 += jcbb_nodes;
+        Ok(())
+    });
+    if let Err(e) = result {
+        panic!("{e}");
     }
+    let (cases, ambiguous, exhaustive_nodes, jcbb_nodes) = *stats.borrow();
+    println!(
+        "JCBB == exhaustive on {CASES} random problems; {cases} had an observation with two \
+         or more candidates ({ambiguous} such observations); nodes: exhaustive \
+         {exhaustive_nodes}, JCBB {jcbb_nodes}"
+    );
+    assert!(cases > CASES / 2, "most cases must be ambiguous");
 }
 
 /// Runs JCBB with an observer that recomputes every node's joint distance from scratch.
