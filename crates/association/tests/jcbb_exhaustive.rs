@@ -177,12 +177,19 @@ fn incremental_joint_distance_equals_scratch_at_every_node() {
         }
     }
     let linear_nodes = nodes;
+    // Simulated scans, half of them with a robot lost enough for the search to branch.
+    let lost = SegmentScenarioConfig {
+        robot_sigma_xy: 0.6,
+        robot_sigma_theta: 0.15,
+        ..SegmentScenarioConfig::indoor(15, 200)
+    };
     for seed in 0..6u64 {
-        let scenario =
-            segment_scenario(seed, &SegmentScenarioConfig::indoor(20, 200)).expect("valid");
-        let (n, w) = check_every_node(&scenario.model, JcbbConfig::paper());
-        nodes += n;
-        worst = worst.max(w);
+        for config in [SegmentScenarioConfig::indoor(20, 200), lost] {
+            let scenario = segment_scenario(seed, &config).expect("valid");
+            let (n, w) = check_every_node(&scenario.model, JcbbConfig::paper());
+            nodes += n;
+            worst = worst.max(w);
+        }
     }
     println!(
         "incremental vs scratch: {nodes} nodes checked ({linear_nodes} on random linear \
