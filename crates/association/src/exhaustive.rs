@@ -70,12 +70,14 @@ impl Exhaustive {
     ///
     /// # Errors
     /// [`AssociationError::TooLarge`] past `max_nodes`; [`AssociationError::Model`] when the
-    /// model breaks the contract.
+    /// model breaks the contract; [`AssociationError::Input`] when `candidates` do not fit the
+    /// model.
     pub fn solve_candidates(
         &self,
         model: &dyn CompatibilityModel,
         candidates: &Candidates,
     ) -> Result<Hypothesis, AssociationError> {
+        candidates.check_against(model)?;
         let order = search_order(candidates, self.config.jcbb.order);
         let max_dof: usize = order
             .iter()

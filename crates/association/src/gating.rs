@@ -105,6 +105,28 @@ impl Candidates {
         self.stats
     }
 
+    /// Checks that these candidates can belong to `model`: as many observations, features in
+    /// range.
+    ///
+    /// # Errors
+    /// [`AssociationError::Input`] otherwise.
+    pub fn check_against(&self, model: &dyn CompatibilityModel) -> Result<(), AssociationError> {
+        let (n, m) = (model.num_observations(), model.num_features());
+        if self.lists.len() != n {
+            return Err(AssociationError::Input(format!(
+                "candidates for {} observations, model has {n}",
+                self.lists.len()
+            )));
+        }
+        if let Some(c) = self.lists.iter().flatten().find(|c| c.feature >= m) {
+            return Err(AssociationError::Input(format!(
+                "candidate feature {} out of range (model has {m})",
+                c.feature
+            )));
+        }
+        Ok(())
+    }
+
     /// Total number of candidate pairings.
     #[must_use]
     pub fn total(&self) -> usize {

@@ -276,20 +276,16 @@ impl Jcbb {
     ///
     /// # Errors
     /// [`AssociationError::Model`] when the model breaks the contract;
-    /// [`AssociationError::Input`] when `candidates` does not match the model's size.
+    /// [`AssociationError::Input`] when `candidates` do not fit the model
+    /// ([`Candidates::check_against`]).
     pub fn solve_candidates(
         &self,
         model: &dyn CompatibilityModel,
         candidates: &Candidates,
         observer: &mut dyn FnMut(&NodeVisit<'_>),
     ) -> Result<JcbbOutcome, AssociationError> {
+        candidates.check_against(model)?;
         let n = model.num_observations();
-        if candidates.num_observations() != n {
-            return Err(AssociationError::Input(format!(
-                "candidates for {} observations, model has {n}",
-                candidates.num_observations()
-            )));
-        }
         let order = search_order(candidates, self.config.order);
         let max_dof: usize = order
             .iter()

@@ -98,19 +98,15 @@ impl NearestNeighbour {
     ///
     /// # Errors
     /// [`AssociationError::Model`] when the model breaks the contract;
-    /// [`AssociationError::Input`] when `candidates` does not match the model's size.
+    /// [`AssociationError::Input`] when `candidates` do not fit the model
+    /// ([`Candidates::check_against`]).
     pub fn solve_candidates(
         &self,
         model: &dyn CompatibilityModel,
         candidates: &Candidates,
     ) -> Result<NnOutcome, AssociationError> {
+        candidates.check_against(model)?;
         let n = model.num_observations();
-        if candidates.num_observations() != n {
-            return Err(AssociationError::Input(format!(
-                "candidates for {} observations, model has {n}",
-                candidates.num_observations()
-            )));
-        }
         let mut h = Hypothesis::empty(n);
         let mut chosen = Vec::new();
         if self.config.one_to_one {

@@ -281,3 +281,24 @@ fn nearest_neighbour_one_to_one_resolves_conflicts_greedily() {
     assert_eq!(unique.hypothesis.num_paired(), 2);
     assert_ne!(unique.hypothesis.pairings[0], unique.hypothesis.pairings[1]);
 }
+
+#[test]
+fn candidates_from_another_model_are_refused() {
+    let gate = segslam_association::Gate::new(GatingConfig::paper()).expect("ok");
+    let big = Table::new(vec![vec![Some(0.1), Some(0.2), Some(0.3)]; 2], 0.0);
+    let small = Table::new(vec![vec![Some(0.1)]; 2], 0.0);
+    let fewer = Table::new(vec![vec![Some(0.1), Some(0.2), Some(0.3)]], 0.0);
+    let candidates = gate.candidates(&big).expect("ok");
+    let j = jcbb(JcbbConfig::paper());
+    for model in [&small, &fewer] {
+        assert!(matches!(
+            j.solve_candidates(model, &candidates, &mut |_| {}),
+            Err(AssociationError::Input(_))
+        ));
+        let nn = NearestNeighbour::new(NnConfig::paper()).expect("ok");
+        assert!(matches!(nn.solve_candidates(model, &candidates), Err(AssociationError::Input(_))));
+        let ex = Exhaustive::new(ExhaustiveConfig::paper()).expect("ok");
+        assert!(matches!(ex.solve_candidates(model, &candidates), Err(AssociationError::Input(_))));
+    }
+    assert!(j.solve_candidates(&big, &candidates, &mut |_| {}).is_ok());
+}
