@@ -2,6 +2,24 @@
 //!
 //! Evaluation of estimates against ground truth.
 //!
-//! **Not built yet.** What will land here: NEES per step, median NEES and ANEES over Monte
-//! Carlo runs with their chi-square bounds; the relations metric of Kummerle et al. 2009;
-//! absolute trajectory error.
+//! - [`relations`]: the relations metric of Kümmerle et al. 2009 ("On measuring the accuracy
+//!   of SLAM algorithms"): for each ground-truth relation `δ_gt` between two timestamps, the
+//!   error `e = δ_est ⊖ δ_gt`; mean ± standard deviation of `|t(e)|` (m), `|t(e)|²` (m²),
+//!   `|rot(e)|` (deg) and `rot(e)²` (deg²), the maxima, and the matched/unmatched counts.
+//! - [`ate`]: absolute trajectory error against a reference trajectory, after an optional
+//!   rigid alignment.
+//!
+//! **Not built yet:** NEES per step, median NEES and ANEES over Monte Carlo runs with their
+//! chi-square bounds.
+//!
+//! Trajectories are slices of [`StampedPose`]; reading them from files (TUM, relations files)
+//! is `segslam-io`'s job, so that this crate stays free of files.
+
+pub mod ate;
+pub mod relations;
+
+pub use ate::{AteAlignment, AteConfig, AteReport, absolute_trajectory_error};
+pub use relations::{
+    ErrorStats, Relation, RelationResidual, RelationsConfig, RelationsError, RelationsReport,
+    StampedPose, TimeIndex, evaluate_relations, relation_residuals, report_from_residuals,
+};

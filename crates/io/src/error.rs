@@ -1,0 +1,152 @@
+//! The crate's error type.
+
+use std::path::PathBuf;
+
+/// Errors of segslam-io. Each names the file, and for text formats the line number, the field
+/// and what was expected there.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum IoError {
+    /// A file could not be opened, created, read or written.
+    #[error("{}: cannot {action}: {source}", file.display())]
+    File {
+        /// The file.
+        file: PathBuf,
+        /// What was being done (`open`, `create`, `write`, …).
+        action: &'static str,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Reading failed in the middle of a file, e.g. a gzip stream cut short or corrupt.
+    #[error("{}:{line}: reading failed: {source}", file.display())]
+    Read {
+        /// The file.
+        file: PathBuf,
+        /// The line being read (1-based).
+        line: u64,
+        /// The underlying error (for gzip: "unexpected end of file", "corrupt deflate
+        /// stream", a CRC mismatch, …).
+        #[source]
+        source: std::io::Error,
+    },
+    /// A line that does not have the expected format.
+    #[error(
+        "{}:{line}: {record}: field `{field}`: expected {expected}, found {found}",
+        file.display()
+    )]
+    Parse {
+        /// The file.
+        file: PathBuf,
+        /// The line (1-based).
+        line: u64,
+        /// The kind of line (`FLASER`, `ODOM`, `relation`, `TUM pose`, …).
+        record: String,
+        /// The field, named as in the format's description (`num_readings`, `r_17`,
+        /// `ipc_timestamp`, …).
+        field: String,
+        /// What the field must hold.
+        expected: String,
+        /// What was there (quoted and shortened), or `end of line`.
+        found: String,
+    },
+    /// A file that holds none of the data asked for (an empty file, a file of comments).
+    #[error("{}: {what}", file.display())]
+    NoData {
+        /// The file.
+        file: PathBuf,
+        /// What is missing.
+        what: String,
+    },
+    /// A JSON document that does not decode.
+    #[error("{}: invalid JSON: {source}", file.display())]
+    Json {
+        /// The file.
+        file: PathBuf,
+        /// The decoder's error (with its line and column).
+        #[source]
+        source: serde_json::Error,
+    },
+    /// The MCAP container is malformed, or writing it failed.
+    #[cfg(feature = "mcap")]
+    #[error("{}: MCAP: {source}", file.display())]
+    Mcap {
+        /// The file (or a label for an in-memory buffer).
+        file: PathBuf,
+        /// The MCAP library's error.
+        #[source]
+        source: ::mcap::McapError,
+    },
+    /// A message inside an MCAP file that does not decode.
+    #[error("{}: MCAP topic `{topic}`, message at log time {log_time} ns: {why}", file.display())]
+    McapMessage {
+        /// The file.
+        file: PathBuf,
+        /// The message's topic.
+        topic: String,
+        /// The message's log time (ns).
+        log_time: u64,
+        /// What is wrong with it.
+        why: String,
+    },
+    /// Data that cannot be written in the requested format.
+    #[error("cannot write {what}: {why}")]
+    Unwritable {
+        /// What was being written.
+        what: String,
+        /// Why it cannot be.
+        why: String,
+    },
+    /// A configuration value outside its valid range.
+    #[error("invalid configuration: {what} = {value}: expected {expected}")]
+    Config {
+        /// The parameter.
+        what: &'static str,
+        /// Its value, printed.
+        value: String,
+        /// The valid range, in words.
+        expected: &'static str,
+    },
+    /// A dataset folder or data root that is missing or incomplete.
+    #[error("dataset {name}: {why}")]
+    Dataset {
+        /// The dataset's name (or folder).
+        name: String,
+        /// What is wrong.
+        why: String,
+    },
+}
+
+impl IoError {
+    /// The line number of a parse or read error, if it has one.
+    #[must_use]
+    pub fn line(&self) -> Option<u64> {
+        match self {
+            Self::Parse { line, .. } | Self::Read { line, .. } => Some(*line),
+            _ => None,
+        }
+    }
+
+    /// The field of a parse error, if it is one.
+    #[must_use]
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            Self::Parse { field, .. } => Some(field),
+            _ => None,
+        }
+    }
+}
+
+/// Quotes a token for an error message, shortened to at most 40 characters.
+pub(crate) fn quote(token: &str) -> String {
+    const MAX: usize = 40;
+    if token.chars().count() <= MAX {
+        format!("{token:?}")
+    } else {
+        let short: String = token.chars().take(MAX).collect();
+        format!("{short:?}…")
+    }
+}
+
+/// What a missing token is reported as.
+pub(crate) const END_OF_LINE: &str = "end of line";

@@ -1,0 +1,191 @@
+//! TUM trajectory files (`timestamp tx ty tz qx qy qz qw`, one pose per line, `#` comments),
+//! the format of the TUM RGB-D benchmark that `evo` reads.
+//!
+//! Planar poses are written with `tz = 0` and the rotation about z as the quaternion
+//! `(0, 0, sin(θ/2), cos(θ/2))`. On reading, the yaw is taken from the quaternion
+//! (`atan2(2(wz + xy), 1 − 2(y² + z²))`); the quaternion must have a non-zero finite norm
+//! (it is normalised). Numbers are written in shortest round-trip form.
+
+use std::fs::File;
+use std::io::{BufRead, BufWriter, Write};
+use std::path::Path;
+
+use segslam_eval::StampedPose;
+use segslam_geometry::Pose2;
+
+use crate::IoError;
+use crate::text::{Fields, for_each_data_line, open_maybe_gzip};
+
+/// Longest TUM line accepted (bytes).
+const MAX_LINE: usize = 4096;
+
+/// The unit quaternion `(x, y, z, w)` of a rotation by `theta` about z.
+#[must_use]
+pub fn yaw_to_quaternion(theta: f64) -> [f64; 4] {
+    let (s, c) = (0.5 * theta).sin_cos();
+    [0.0, 0.0, s, c]
+}
+
+/// The rotation about z of a quaternion `(x, y, z, w)` (normalised first), or `None` for a
+/// zero or non-finite one.
+#[must_use]
+pub fn quaternion_to_yaw(q: [f64; 4]) -> Option<f64> {
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    if !(n.is_finite() && n > 1e-12) {
+        return None;
+    }
+    let [x, y, z, w] = q.map(|v| v / n);
+    Some((2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z)))
+}
+
+/// Reads a TUM trajectory (plain or gzip).
+///
+/// # Errors
+/// [`IoError::File`]/[`IoError::Read`] for I/O, [`IoError::Parse`] naming the field of a
+/// malformed line, [`IoError::NoData`] for a file without poses.
+pub fn read_tum(path: impl AsRef<Path>) -> Result<Vec<StampedPose>, IoError> {
+    let path = path.as_ref();
+    read_tum_from(open_maybe_gzip(path)?, path)
+}
+
+/// Reads a TUM trajectory from a reader, naming it `label` in errors.
+///
+/// # Errors
+/// As [`read_tum`].
+pub fn read_tum_from(reader: impl BufRead, label: &Path) -> Result<Vec<StampedPose>, IoError> {
+    let mut out = Vec::new();
+    for_each_data_line(reader, label, MAX_LINE, |line, n| {
+        let mut f = Fields::new(line, label, n, "TUM pose");
+        let t = f.f64("timestamp")?;
+        let x = f.f64("tx")?;
+        let y = f.f64("ty")?;
+        let _z = f.f64("tz")?;
+        let q = [f.f64("qx")?, f.f64("qy")?, f.f64("qz")?, f.f64("qw")?];
+        f.end()?;
+        let theta = quaternion_to_yaw(q)
+            .ok_or_else(|| f.error("qw", "a quaternion with a non-zero norm", format!("{q:?}")))?;
+        out.push(StampedPose::new(t, Pose2::new(x, y, theta)));
+        Ok(())
+    })?;
+    if out.is_empty() {
+        return Err(IoError::NoData { file: label.to_path_buf(), what: "no TUM poses".into() });
+    }
+    Ok(out)
+}
+
+/// Writes a TUM trajectory to `path`.
+///
+/// # Errors
+/// [`IoError::File`] if the file cannot be written, [`IoError::Unwritable`] for a
+/// non-finite pose or time.
+pub fn write_tum(path: impl AsRef<Path>, poses: &[StampedPose]) -> Result<(), IoError> {
+    let path = path.as_ref();
+    let file = File::create(path).map_err(|source| IoError::File {
+        file: path.to_path_buf(),
+        action: "create",
+        source,
+    })?;
+    let mut w = BufWriter::new(file);
+    write_tum_to(&mut w, poses).map_err(|e| match e {
+        TumWriteError::Io(source) => {
+            IoError::File { file: path.to_path_buf(), action: "write", source }
+        }
+        TumWriteError::Value(e) => e,
+    })?;
+    w.flush().map_err(|source| IoError::File { file: path.to_path_buf(), action: "flush", source })
+}
+
+/// Why writing a TUM trajectory to a writer failed.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum TumWriteError {
+    /// The writer failed.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    /// A value cannot be written.
+    #[error(transparent)]
+    Value(IoError),
+}
+
+/// Writes a TUM trajectory to any writer: a `#` header line, then one line per pose.
+///
+/// # Errors
+/// [`TumWriteError::Value`] for a non-finite pose or time (nothing of that line is written),
+/// [`TumWriteError::Io`] if the writer fails.
+pub fn write_tum_to(mut w: impl Write, poses: &[StampedPose]) -> Result<(), TumWriteError> {
+    writeln!(w, "# timestamp tx ty tz qx qy qz qw")?;
+    for (i, p) in poses.iter().enumerate() {
+        if !(p.timestamp.is_finite() && p.pose.is_finite()) {
+            return Err(TumWriteError::Value(IoError::Unwritable {
+                what: format!("TUM pose #{i}"),
+                why: format!("not finite: t = {}, pose = {}", p.timestamp, p.pose),
+            }));
+        }
+        let [qx, qy, qz, qw] = yaw_to_quaternion(p.pose.theta);
+        writeln!(
+            w,
+            "{:?} {:?} {:?} 0.0 {qx:?} {qy:?} {qz:?} {qw:?}",
+            p.timestamp, p.pose.x, p.pose.y
+        )?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    #[test]
+    fn round_trip_is_exact_up_to_the_quaternion() {
+        let poses: Vec<StampedPose> = (0..50)
+            .map(|i| {
+                let t = 976052857.337284 + f64::from(i) * 0.2;
+                StampedPose::new(
+                    t,
+                    Pose2::new(
+                        f64::from(i).sin() * 10.0,
+                        0.1 * f64::from(i),
+                        -PI + 0.13 * f64::from(i),
+                    ),
+                )
+            })
+            .chain([StampedPose::new(1e9, Pose2::new(0.0, 0.0, PI))])
+            .collect();
+        let mut buf = Vec::new();
+        write_tum_to(&mut buf, &poses).unwrap();
+        let back = read_tum_from(buf.as_slice(), Path::new("mem.tum")).unwrap();
+        assert_eq!(back.len(), poses.len());
+        for (a, b) in poses.iter().zip(&back) {
+            assert_eq!(a.timestamp.to_bits(), b.timestamp.to_bits());
+            assert_eq!(
+                (a.pose.x.to_bits(), a.pose.y.to_bits()),
+                (b.pose.x.to_bits(), b.pose.y.to_bits())
+            );
+            assert!(segslam_geometry::angle_diff(a.pose.theta, b.pose.theta).abs() < 1e-14);
+        }
+    }
+
+    #[test]
+    fn yaw_from_a_general_quaternion() {
+        // Unnormalised quaternion of 90° about z.
+        let yaw = quaternion_to_yaw([0.0, 0.0, 2.0, 2.0]).unwrap();
+        assert!((yaw - PI / 2.0).abs() < 1e-15);
+        assert_eq!(quaternion_to_yaw([0.0; 4]), None);
+        assert_eq!(quaternion_to_yaw([f64::NAN, 0.0, 0.0, 1.0]), None);
+    }
+
+    #[test]
+    fn malformed_lines_are_reported() {
+        let read = |s: &str| read_tum_from(s.as_bytes(), Path::new("x.tum"));
+        let e = read("1 2 3 0 0 0 0\n").unwrap_err();
+        assert_eq!(e.field(), Some("qw"));
+        let e = read("1 2 3 0 0 0 0 0\n").unwrap_err();
+        assert!(e.to_string().contains("non-zero norm"), "{e}");
+        let e = read("1 2 nan 0 0 0 0 1\n").unwrap_err();
+        assert_eq!(e.field(), Some("ty"));
+        assert!(matches!(read(""), Err(IoError::NoData { .. })));
+        let bad = [StampedPose::new(f64::NAN, Pose2::IDENTITY)];
+        assert!(matches!(write_tum_to(Vec::new(), &bad), Err(TumWriteError::Value(_))));
+    }
+}
