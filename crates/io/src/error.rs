@@ -1,6 +1,6 @@
 //! The crate's error type.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Errors of segslam-io. Each names the file, and for text formats the line number, the field
 /// and what was expected there.
@@ -30,26 +30,10 @@ pub enum IoError {
         #[source]
         source: std::io::Error,
     },
-    /// A line that does not have the expected format.
-    #[error(
-        "{}:{line}: {record}: field `{field}`: expected {expected}, found {found}",
-        file.display()
-    )]
-    Parse {
-        /// The file.
-        file: PathBuf,
-        /// The line (1-based).
-        line: u64,
-        /// The kind of line (`FLASER`, `ODOM`, `relation`, `TUM pose`, …).
-        record: String,
-        /// The field, named as in the format's description (`num_readings`, `r_17`,
-        /// `ipc_timestamp`, …).
-        field: String,
-        /// What the field must hold.
-        expected: String,
-        /// What was there (quoted and shortened), or `end of line`.
-        found: String,
-    },
+    /// A line that does not have the expected format (boxed: errors are rare, and a small
+    /// `Result` keeps the parsers fast).
+    #[error("{0}")]
+    Parse(Box<ParseError>),
     /// A file that holds none of the data asked for (an empty file, a file of comments).
     #[error("{}: {what}", file.display())]
     NoData {
@@ -117,12 +101,51 @@ pub enum IoError {
     },
 }
 
+/// Where and why a line of a text file does not parse.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{}:{line}: {record}: field `{field}`: expected {expected}, found {found}", file.display())]
+pub struct ParseError {
+    /// The file.
+    pub file: PathBuf,
+    /// The line (1-based).
+    pub line: u64,
+    /// The kind of line (`FLASER`, `ODOM`, `relation`, `TUM pose`, …).
+    pub record: String,
+    /// The field, named as in the format's description (`num_readings`, `r_17`,
+    /// `ipc_timestamp`, …).
+    pub field: String,
+    /// What the field must hold.
+    pub expected: String,
+    /// What was there (quoted and shortened), or `end of line`.
+    pub found: String,
+}
+
 impl IoError {
+    /// A parse error.
+    pub(crate) fn parse(
+        file: &Path,
+        line: u64,
+        record: &str,
+        field: &str,
+        expected: impl Into<String>,
+        found: impl Into<String>,
+    ) -> Self {
+        Self::Parse(Box::new(ParseError {
+            file: file.to_path_buf(),
+            line,
+            record: record.to_string(),
+            field: field.to_string(),
+            expected: expected.into(),
+            found: found.into(),
+        }))
+    }
+
     /// The line number of a parse or read error, if it has one.
     #[must_use]
     pub fn line(&self) -> Option<u64> {
         match self {
-            Self::Parse { line, .. } | Self::Read { line, .. } => Some(*line),
+            Self::Parse(p) => Some(p.line),
+            Self::Read { line, .. } => Some(*line),
             _ => None,
         }
     }
@@ -131,7 +154,7 @@ impl IoError {
     #[must_use]
     pub fn field(&self) -> Option<&str> {
         match self {
-            Self::Parse { field, .. } => Some(field),
+            Self::Parse(p) => Some(&p.field),
             _ => None,
         }
     }

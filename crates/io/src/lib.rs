@@ -61,4 +61,4 @@ pub mod tum;
 
 pub use carmen::{CarmenConfig, CarmenLog, CarmenReader, CarmenRecord};
 pub use datasets::Dataset;
-pub use error::IoError;
+pub use error::{IoError, ParseError};

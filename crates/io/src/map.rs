@@ -380,7 +380,7 @@ impl<'a> MapSvg<'a> {
                 continue;
             }
             let points: Vec<String> =
-                poly.iter().map(|p| px(p)).map(|(x, y)| format!("{x:.2},{y:.2}")).collect();
+                poly.iter().map(&px).map(|(x, y)| format!("{x:.2},{y:.2}")).collect();
             let _ = writeln!(out, "<polygon points=\"{}\"/>", points.join(" "));
         }
         let _ = writeln!(out, "</g>");

@@ -4,7 +4,7 @@
 //!
 //! Noise: `δ̃_k = δ_k + n_k` (θ wrapped) with `n_k ~ N(0, Q(δ_k))`, `Q` given by an
 //! [`OdometryNoise`] and drawn through the eigen-decomposition of `Q` (so singular `Q`, e.g.
-//! a robot standing still with no floor, is fine). The random stream is ChaCha8 seeded by
+//! a robot standing still with no floor, is fine). The random stream is `ChaCha8` seeded by
 //! [`SyntheticOdometryConfig::seed`]: the same seed gives the same increments, bit for bit.
 //! The noisy odometry pose starts at the first reference pose and chains the noisy
 //! increments.
@@ -36,7 +36,7 @@ use crate::carmen::{CarmenLog, ScanRecord};
 pub struct SyntheticOdometryConfig {
     /// The noise model of an increment.
     pub noise: OdometryNoise,
-    /// Seed of the ChaCha8 random stream.
+    /// Seed of the `ChaCha8` random stream.
     pub seed: u64,
     /// If set, scan `k` gets the timestamp `k · scan_period` (s). The Belgioioso log's own
     /// timestamps are all the same truncated value, so this is on by default (1 s).

@@ -111,17 +111,14 @@ impl<R: BufRead> LineReader<R> {
                 None => (avail.len(), false),
             };
             if self.buf.len() + take > self.max_line_bytes.saturating_add(2) {
-                return Err(IoError::Parse {
-                    file: self.file.clone(),
-                    line: self.line,
-                    record: "line".into(),
-                    field: "line".into(),
-                    expected: format!(
-                        "a line of at most {} bytes (`max_line_bytes`)",
-                        self.max_line_bytes
-                    ),
-                    found: "a longer line (a binary file, or a file without line breaks?)".into(),
-                });
+                return Err(IoError::parse(
+                    &self.file,
+                    self.line,
+                    "line",
+                    "line",
+                    format!("a line of at most {} bytes (`max_line_bytes`)", self.max_line_bytes),
+                    "a longer line (a binary file, or a file without line breaks?)",
+                ));
             }
             self.buf.extend_from_slice(&avail[..take]);
             self.inner.consume(take);
@@ -143,13 +140,15 @@ impl<R: BufRead> LineReader<R> {
     }
 
     fn check_text(&self) -> Result<(), IoError> {
-        let bad = |found: String| IoError::Parse {
-            file: self.file.clone(),
-            line: self.line,
-            record: "line".into(),
-            field: "text".into(),
-            expected: "UTF-8 text without control bytes (is this a binary file?)".into(),
-            found,
+        let bad = |found: String| {
+            IoError::parse(
+                &self.file,
+                self.line,
+                "line",
+                "text",
+                "UTF-8 text without control bytes (is this a binary file?)",
+                found,
+            )
         };
         // Tabs are whitespace; every other control byte (NUL, a bare carriage return from old
         // Mac line endings, escape codes, 0x7f) means this is not a text log.
@@ -194,14 +193,7 @@ impl<'a> Fields<'a> {
     }
 
     pub(crate) fn error(&self, field: &str, expected: impl Into<String>, found: String) -> IoError {
-        IoError::Parse {
-            file: self.file.to_path_buf(),
-            line: self.line,
-            record: self.record.to_string(),
-            field: field.to_string(),
-            expected: expected.into(),
-            found,
-        }
+        IoError::parse(self.file, self.line, self.record, field, expected, found)
     }
 
     /// Skips one token (the message keyword).

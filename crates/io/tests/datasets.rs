@@ -3,6 +3,13 @@
 //! `belgioioso/README.md`) give. One test per dataset: each skips, saying why, when
 //! `SEGSLAM_DATA` is unset, and fails when it is set but the data is missing or broken.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::float_cmp,
+    clippy::type_complexity,
+    reason = "test helpers: a failing unwrap is a failing test; exact values are what is checked"
+)]
+
 use segslam_io::carmen::{CarmenReader, CarmenRecord, LaserKind};
 use segslam_io::datasets::{Dataset, data_root, spec};
 
@@ -14,7 +21,7 @@ struct Expected {
     scans: usize,
     kind: LaserKind,
     odometry: usize,
-    /// First and last ipc_timestamp as printed in the README, and the decimals printed.
+    /// First and last `ipc_timestamp` as printed in the README, and the decimals printed.
     span: (f64, f64),
     span_decimals: i32,
     /// Beam counts that occur.

@@ -4,26 +4,30 @@
 //! # Messages read
 //!
 //! One message per line, whitespace-separated; `#` lines are comments. Angles in radians,
-//! distances in metres, timestamps in seconds (the **ipc_timestamp** is used everywhere).
+//! distances in metres, timestamps in seconds (the **`ipc_timestamp`** is used everywhere).
 //!
-//! - `ODOM x y theta tv rv accel ipc_timestamp ipc_hostname logger_timestamp`
-//!   → [`OdometryRecord`] (the robot pose in the odometry frame).
-//! - `FLASER num_readings r_1 … r_n x y theta odom_x odom_y odom_theta ipc_timestamp
-//!   ipc_hostname logger_timestamp` (and `RLASER`, the rear laser, in the same layout)
-//!   → [`ScanRecord`]. The format carries no angles: beam `i` lies at `−fov/2 + i·res` with
-//!   CARMEN's `carmen_laser_get_fov()` convention ([`FlaserAngles::Carmen`]: 180 beams →
-//!   1°/179°, 181 → 1°/180°, 360 → 0.5°/179.5°, 361 → 0.5°/180°, any other n → 180° spread
-//!   over n−1 steps), right to left; or the ricoslam converter's choice
-//!   ([`FlaserAngles::Spread180`]: n beams over exactly 180°).
-//! - `ROBOTLASER1 laser_type start_angle field_of_view angular_resolution maximum_range
-//!   accuracy remission_mode num_readings r_1 … r_n num_remissions [remissions] laser_pose_x
-//!   laser_pose_y laser_pose_theta robot_pose_x robot_pose_y robot_pose_theta laser_tv laser_rv
-//!   forward_safety_dist side_safety_dist turn_axis ipc_timestamp ipc_hostname
-//!   logger_timestamp` → [`ScanRecord`], beam `i` at `start_angle + i·angular_resolution`.
+//! ```text
+//! ODOM x y theta tv rv accel ipc_timestamp ipc_hostname logger_timestamp
+//! FLASER num_readings r_1 … r_n x y theta odom_x odom_y odom_theta ipc_timestamp
+//!        ipc_hostname logger_timestamp                       (RLASER: the same layout)
+//! ROBOTLASER1 laser_type start_angle field_of_view angular_resolution maximum_range
+//!        accuracy remission_mode num_readings r_1 … r_n num_remissions [remissions]
+//!        laser_pose_x laser_pose_y laser_pose_theta robot_pose_x robot_pose_y
+//!        robot_pose_theta laser_tv laser_rv forward_safety_dist side_safety_dist turn_axis
+//!        ipc_timestamp ipc_hostname logger_timestamp
+//! ```
+//!
+//! - `ODOM` → [`OdometryRecord`] (the robot pose in the odometry frame).
+//! - `FLASER`, `RLASER` (the rear laser) → [`ScanRecord`]. The format carries no angles: beam
+//!   `i` lies at `−fov/2 + i·res` with CARMEN's `carmen_laser_get_fov()` convention
+//!   ([`FlaserAngles::Carmen`]: 180 beams → 1°/179°, 181 → 1°/180°, 360 → 0.5°/179.5°,
+//!   361 → 0.5°/180°, any other n → 180° spread over n−1 steps), right to left; or the
+//!   ricoslam converter's choice ([`FlaserAngles::Spread180`]: n beams over exactly 180°).
+//! - `ROBOTLASER1` → [`ScanRecord`], beam `i` at `start_angle + i·angular_resolution`.
 //!
 //! Every laser line also carries the robot's odometry pose at the scan's time (FLASER's
 //! `odom_x odom_y odom_theta`, ROBOTLASER1's robot pose): [`ScanRecord::odometry_pose`], also
-//! as an [`Odometry`](segslam_geometry::Odometry) by [`ScanRecord::odometry`]. Logs without
+//! as an [`Odometry`] by [`ScanRecord::odometry`]. Logs without
 //! `ODOM` lines (mit-csail, fr-clinic) get their odometry from there. The sensor's place on
 //! the robot is `robot_from_sensor = odometry_pose⁻¹ ⊕ laser_pose` (from the two poses of the
 //! line) unless [`CarmenConfig::front_laser_offset`] overrides it for FLASER lines.
@@ -96,7 +100,7 @@ impl FlaserAngles {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RecordOrder {
-    /// A stable sort by ipc_timestamp (the Intel log is not in time order); records with
+    /// A stable sort by `ipc_timestamp` (the Intel log is not in time order); records with
     /// equal timestamps keep their file order.
     #[default]
     Timestamp,
@@ -227,7 +231,7 @@ impl LaserKind {
 /// An `ODOM` line.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OdometryRecord {
-    /// ipc_timestamp (s).
+    /// `ipc_timestamp` (s).
     pub timestamp: f64,
     /// The robot pose in the odometry frame (`odom_from_robot`).
     pub pose: Pose2,
@@ -237,9 +241,9 @@ pub struct OdometryRecord {
     pub rv: f64,
     /// Acceleration (m/s²).
     pub accel: f64,
-    /// ipc_hostname.
+    /// `ipc_hostname`.
     pub host: String,
-    /// logger_timestamp (s).
+    /// `logger_timestamp` (s).
     pub logger_timestamp: f64,
     /// Line in the file (1-based).
     pub line: u64,
@@ -258,7 +262,7 @@ impl OdometryRecord {
 pub struct ScanRecord {
     /// The message it came from.
     pub kind: LaserKind,
-    /// The scan (timestamp = ipc_timestamp; angles by the convention of the module docs;
+    /// The scan (timestamp = `ipc_timestamp`; angles by the convention of the module docs;
     /// `robot_from_sensor` from the line or the configuration).
     pub scan: LaserScan,
     /// The robot's odometry pose at the scan (`odom_from_robot`): FLASER's
@@ -270,9 +274,9 @@ pub struct ScanRecord {
     /// The sensor's maximum value (m): ROBOTLASER1's `maximum_range`, or
     /// [`CarmenConfig::flaser_max_range`].
     pub maximum_range: f64,
-    /// ipc_hostname.
+    /// `ipc_hostname`.
     pub host: String,
-    /// logger_timestamp (s).
+    /// `logger_timestamp` (s).
     pub logger_timestamp: f64,
     /// Line in the file (1-based).
     pub line: u64,
@@ -299,7 +303,7 @@ pub enum CarmenRecord {
 }
 
 impl CarmenRecord {
-    /// ipc_timestamp (s).
+    /// `ipc_timestamp` (s).
     #[must_use]
     pub fn timestamp(&self) -> f64 {
         match self {

@@ -211,9 +211,7 @@ impl CarmenReader {
                     return Ok(Some(record));
                 }
                 Ok(None) => continue,
-                Err(e)
-                    if self.config.skip_malformed_lines && matches!(e, IoError::Parse { .. }) =>
-                {
+                Err(e) if self.config.skip_malformed_lines && matches!(e, IoError::Parse(_)) => {
                     self.stats.malformed += 1;
                     if self.stats.first_error.is_none() {
                         self.stats.first_error = Some(e.to_string());
@@ -313,7 +311,7 @@ fn make_scan(
     config: &CarmenConfig,
 ) -> Result<CarmenRecord, IoError> {
     let range_max = maximum_range * config.max_range_fraction;
-    if !(range_max > config.range_min) {
+    if range_max.partial_cmp(&config.range_min) != Some(std::cmp::Ordering::Greater) {
         return Err(f.error(
             "maximum_range",
             format!("a maximum range above range_min = {} m", config.range_min),
@@ -426,7 +424,7 @@ fn parse_robotlaser(
 }
 
 /// A whole CARMEN log in memory, in the configured [`RecordOrder`] (by default a stable sort
-/// by ipc_timestamp).
+/// by `ipc_timestamp`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CarmenLog {
     /// The file it was read from.

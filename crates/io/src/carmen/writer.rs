@@ -260,7 +260,9 @@ fn uniform_layout(angles: &[f64]) -> Result<(f64, f64), IoError> {
     let res = (angles[n - 1] - start) / (n - 1) as f64;
     for (i, a) in angles.iter().enumerate() {
         let expected = start + i as f64 * res;
-        if !((a - expected).abs() <= 1e-9 * (1.0 + expected.abs())) {
+        // Written so that NaN angles fail too.
+        let close = (a - expected).abs() <= 1e-9 * (1.0 + expected.abs());
+        if !close {
             return Err(IoError::Unwritable {
                 what: "a ROBOTLASER1 line".into(),
                 why: format!(

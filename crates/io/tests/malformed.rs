@@ -1,0 +1,338 @@
+//! Malformed input: every kind of damage gives its own error (naming the file, the line, the
+//! field and what was expected), and nothing panics, whatever the bytes (proptest over random
+//! bytes and over mutated real lines).
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::float_cmp,
+    clippy::type_complexity,
+    reason = "test helpers: a failing unwrap is a failing test; exact values are what is checked"
+)]
+
+use std::io::Write;
+use std::path::Path;
+
+use flate2::Compression;
+use flate2::write::GzEncoder;
+use proptest::prelude::*;
+use segslam_io::IoError;
+use segslam_io::carmen::{CarmenConfig, CarmenLog, CarmenReader, CarmenRecord};
+use segslam_io::datasets::data_root;
+
+const ODOM: &str = "ODOM 1.5 -2.25 0.3 0.1 0.0 0 976052857.337284 nohost 976052857.337284";
+const FLASER: &str =
+    "FLASER 4 1.07 2.5 81.83 0.20 0.5 0.25 0.01 0.5 0.25 0.01 976052857.5 nohost 976052857.5";
+const ROBOTLASER: &str = "ROBOTLASER1 0 -1.570796 3.141593 0.017453 81.90 0.01 0 3 14.12 7.16 \
+     81.91 2 0.5 0.6 0.22 0.0 0.0 0.0 0.0 0.0 0.0 0.0 0.0 0.0 0.0 1232658478.161285 nohost \
+     1232658478.161285";
+
+fn read_bytes(bytes: Vec<u8>, config: CarmenConfig) -> (Vec<CarmenRecord>, Option<IoError>) {
+    let reader = CarmenReader::from_reader(std::io::Cursor::new(bytes), "test.clf", config);
+    let mut reader = match reader {
+        Ok(r) => r,
+        Err(e) => return (Vec::new(), Some(e)),
+    };
+    let mut out = Vec::new();
+    loop {
+        match reader.next_record() {
+            Ok(Some(r)) => out.push(r),
+            Ok(None) => return (out, None),
+            Err(e) => {
+                // After an error the reader ends.
+                assert!(matches!(reader.next_record(), Ok(None)));
+                return (out, Some(e));
+            }
+        }
+    }
+}
+
+fn read(text: &str) -> (Vec<CarmenRecord>, Option<IoError>) {
+    read_bytes(text.as_bytes().to_vec(), CarmenConfig::default())
+}
+
+fn error_of(text: &str) -> IoError {
+    read(text).1.unwrap_or_else(|| panic!("no error for {text:?}"))
+}
+
+/// The parse error's (line, record, field, expected).
+fn parse_error(e: &IoError) -> (u64, &str, &str, &str) {
+    match e {
+        IoError::Parse(p) => {
+            assert_eq!(p.file, Path::new("test.clf"));
+            (p.line, p.record.as_str(), p.field.as_str(), p.expected.as_str())
+        }
+        other => panic!("expected a parse error, got {other}"),
+    }
+}
+
+#[test]
+fn well_formed_lines_read() {
+    let (records, err) = read(&format!("# header\n{ODOM}\n\n{FLASER}\n{ROBOTLASER}\nPARAM a b\n"));
+    assert!(err.is_none(), "{err:?}");
+    assert_eq!(records.len(), 3);
+    let CarmenRecord::Scan(f) = &records[1] else { panic!() };
+    assert_eq!(f.scan.ranges, vec![1.07, 2.5, 81.83, 0.2]);
+    // CARMEN's 1° steps for a 4-beam FLASER would not apply: other counts span 180°.
+    assert!((f.scan.angles[0] + std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+    let CarmenRecord::Scan(r) = &records[2] else { panic!() };
+    assert_eq!(r.scan.len(), 3);
+    assert!((r.scan.robot_from_sensor.x - 0.22).abs() < 1e-12);
+    assert!((r.scan.range_max - 0.99 * 81.90).abs() < 1e-12);
+}
+
+#[test]
+fn truncated_lines() {
+    let e = error_of(&format!("{ODOM}\nODOM 1.5 -2.25 0.3 0.1\n"));
+    assert_eq!(parse_error(&e), (2, "ODOM", "rv", "a finite number"));
+    assert!(e.to_string().contains("found end of line"), "{e}");
+    // A FLASER line cut after its ranges.
+    let e = error_of("FLASER 2 1.0 2.0 0 0 0 0 0\n");
+    assert_eq!(parse_error(&e).2, "num_readings");
+    let e = error_of("FLASER 2 1.0 2.0 0 0 0 0 0 0 1.0 host\n");
+    assert_eq!(parse_error(&e).2, "num_readings");
+    let e = error_of("FLASER 0 0 0 0 0 0 0 1.0 host\n");
+    assert_eq!(parse_error(&e).2, "logger_timestamp");
+}
+
+#[test]
+fn count_larger_than_the_tokens() {
+    let e = error_of("FLASER 5 1.0 2.0 3.0 0 0 0 0 0 0 1.0 host 1.0\n");
+    let (line, record, field, expected) = parse_error(&e);
+    assert_eq!((line, record, field), (1, "FLASER", "num_readings"));
+    assert!(expected.starts_with("at most 3"), "{expected}");
+    // Counts that would be absurd allocations are rejected before allocating.
+    for n in ["18446744073709551615", "99999999999999999999999", "-1", "3.5"] {
+        let e = error_of(&format!("FLASER {n} 1.0 0 0 0 0 0 0 1.0 host 1.0\n"));
+        assert_eq!(parse_error(&e).2, "num_readings", "{n}");
+    }
+    let e = error_of(
+        "ROBOTLASER1 0 -1.5 3.1 0.01 80 0.01 0 1 5.0 1000000 0 0 0 0 0 0 0 0 0 0 0 1.0 h 1.0\n",
+    );
+    assert_eq!(parse_error(&e).2, "num_remissions");
+}
+
+#[test]
+fn non_numeric_tokens_and_nan() {
+    let e = error_of("ODOM 1.5 -2.25 abc 0.1 0.0 0 1.0 nohost 1.0\n");
+    assert_eq!(parse_error(&e), (1, "ODOM", "theta", "a finite number"));
+    assert!(e.to_string().contains("\"abc\""), "{e}");
+    let e = error_of("FLASER 3 1.0 NaN 2.0 0 0 0 0 0 0 1.0 host 1.0\n");
+    assert_eq!(parse_error(&e).2, "r_2");
+    assert!(parse_error(&e).3.contains("not NaN"));
+    let e = error_of("FLASER 3 1.0 2.0 inf 0 0 0 0 0 0 1.0 host 1.0\n");
+    assert_eq!(parse_error(&e).2, "r_3");
+    let e = error_of("ODOM 1 2 3 4 5 6 nan host 1\n");
+    assert_eq!(parse_error(&e).2, "ipc_timestamp");
+    let e = error_of(&format!("{ODOM} extra\n"));
+    assert_eq!(parse_error(&e).2, "token 11");
+}
+
+#[test]
+fn crlf_reads_like_lf_and_a_bare_cr_is_an_error() {
+    let lf = format!("# c\n{ODOM}\n{FLASER}\n{ROBOTLASER}\n");
+    let crlf = lf.replace('\n', "\r\n");
+    let (a, ea) = read(&lf);
+    let (b, eb) = read(&crlf);
+    assert!(ea.is_none() && eb.is_none());
+    assert_eq!(a, b);
+    let e = error_of(&lf.replace('\n', "\r"));
+    let (line, _, field, _) = parse_error(&e);
+    assert_eq!((line, field), (1, "text"));
+    assert!(e.to_string().contains("carriage return"), "{e}");
+}
+
+#[test]
+fn empty_file_and_comment_only_file() {
+    let (records, err) = read("");
+    assert!(records.is_empty() && err.is_none());
+    for text in ["", "# only\n# comments\n", "PARAM x 1\nNEFF 2\n"] {
+        let reader = CarmenReader::from_reader(text.as_bytes(), "e.clf", CarmenConfig::default())
+            .expect("reader");
+        let e = CarmenLog::from_carmen_reader(reader).unwrap_err();
+        assert!(matches!(&e, IoError::NoData { file, .. } if file == Path::new("e.clf")), "{e}");
+    }
+}
+
+#[test]
+fn binary_file() {
+    let mut bytes = b"FLASER 1 ".to_vec();
+    bytes.extend([0u8, 0x89, 0xff, 0x10, 0x00, 0x7f, b'\n']);
+    let e = read_bytes(bytes, CarmenConfig::default()).1.expect("error");
+    assert_eq!(parse_error(&e).2, "text");
+    let e = read_bytes(vec![0xff, 0xfe, b'a', b'\n'], CarmenConfig::default()).1.expect("error");
+    assert!(e.to_string().contains("invalid UTF-8"), "{e}");
+    // A keyword that is not one.
+    let e = error_of("\u{e9}t\u{e9} 1 2\n");
+    assert_eq!(parse_error(&e).2, "message type");
+    // A file without line breaks cannot make the reader allocate without bound.
+    let config = CarmenConfig { max_line_bytes: 1000, ..CarmenConfig::default() };
+    let e = read_bytes(vec![b'A'; 100_000], config).1.expect("error");
+    assert_eq!(parse_error(&e).2, "line");
+}
+
+fn gzip(bytes: &[u8]) -> Vec<u8> {
+    let mut enc = GzEncoder::new(Vec::new(), Compression::default());
+    enc.write_all(bytes).unwrap();
+    enc.finish().unwrap()
+}
+
+#[test]
+fn gzip_reads_and_a_cut_gzip_is_a_read_error() {
+    let mut text = String::new();
+    for _ in 0..400 {
+        text.push_str(ODOM);
+        text.push('\n');
+        text.push_str(FLASER);
+        text.push('\n');
+    }
+    let gz = gzip(text.as_bytes());
+    let (plain, e1) = read(&text);
+    let (unzipped, e2) = read_bytes(gz.clone(), CarmenConfig::default());
+    assert!(e1.is_none() && e2.is_none());
+    assert_eq!(plain, unzipped);
+    let cut = gz[..gz.len() / 2].to_vec();
+    let (partial, e) = read_bytes(cut, CarmenConfig::default());
+    let e = e.expect("error");
+    match &e {
+        IoError::Read { file, line, .. } => {
+            assert_eq!(file, Path::new("test.clf"));
+            assert!(*line > 1 && (*line as usize) <= 800);
+        }
+        other => panic!("expected a read error, got {other}"),
+    }
+    assert!(!partial.is_empty() && partial.len() < 800);
+    // A corrupt (not cut) stream: flip bytes in the middle.
+    let mut bad = gz;
+    let mid = bad.len() / 2;
+    for b in &mut bad[mid..mid + 16] {
+        *b ^= 0x5a;
+    }
+    assert!(read_bytes(bad, CarmenConfig::default()).1.is_some());
+}
+
+#[test]
+fn unknown_types_are_counted_and_skippable_malformed_lines_are_counted() {
+    let text = format!("PARAM a b\nNEFF 3\nNEFF 4\n{ODOM}\nODOM broken\n{FLASER}\n");
+    let config = CarmenConfig { skip_malformed_lines: true, ..CarmenConfig::default() };
+    let mut reader =
+        CarmenReader::from_reader(std::io::Cursor::new(text.into_bytes()), "s.clf", config)
+            .unwrap();
+    let records: Vec<_> = (&mut reader).collect::<Result<_, _>>().unwrap();
+    assert_eq!(records.len(), 2);
+    let st = reader.stats();
+    assert_eq!(st.unknown.get("NEFF"), Some(&2));
+    assert_eq!(st.unknown.get("PARAM"), Some(&1));
+    assert_eq!(st.malformed, 1);
+    assert!(st.first_error.as_deref().is_some_and(|e| e.contains("s.clf:5")), "{st:?}");
+    // Many distinct unknown keywords: the statistics stay bounded.
+    let many: String = (0..1000).map(|i| format!("K{i} 1\n")).collect();
+    let reader = CarmenReader::from_reader(
+        std::io::Cursor::new(many.into_bytes()),
+        "k.clf",
+        CarmenConfig::default(),
+    )
+    .unwrap();
+    let mut reader = reader;
+    assert!(reader.by_ref().all(|r| r.is_ok()));
+    assert!(reader.stats().unknown.len() <= 33);
+    assert_eq!(reader.stats().unknown_total(), 1000);
+}
+
+/// Sample lines: the first lines of each real log when `SEGSLAM_DATA` is set, otherwise the
+/// hand-written ones above. Read once.
+fn sample_lines() -> &'static [String] {
+    static LINES: std::sync::OnceLock<Vec<String>> = std::sync::OnceLock::new();
+    LINES.get_or_init(|| {
+        let mut lines = vec![ODOM.to_string(), FLASER.to_string(), ROBOTLASER.to_string()];
+        if let Some(root) = data_root() {
+            for (dir, file) in [
+                ("intel", "intel.clf.gz"),
+                ("fr-clinic", "fr-clinic_robotlaser.clf.gz"),
+                ("belgioioso", "belgioioso-corrected.log.gz"),
+            ] {
+                let path = root.join(dir).join(file);
+                let f = std::fs::File::open(&path)
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                let text = std::io::BufReader::new(flate2::read::MultiGzDecoder::new(f));
+                let real = std::io::BufRead::lines(text)
+                    .map(|l| l.expect("gzip text"))
+                    .filter(|l| !l.starts_with('#'))
+                    .take(40);
+                lines.extend(real);
+            }
+        }
+        lines
+    })
+}
+
+fn check_no_panic(bytes: Vec<u8>) {
+    let (records, err) = read_bytes(bytes, CarmenConfig::default());
+    for r in &records {
+        if let CarmenRecord::Scan(s) = r {
+            assert_eq!(s.scan.angles.len(), s.scan.ranges.len());
+            assert!(s.scan.validate().is_ok());
+        }
+    }
+    if let Some(e) = err {
+        let msg = e.to_string();
+        assert!(msg.starts_with("test.clf"), "{msg}");
+        assert!(matches!(e, IoError::Parse(_) | IoError::Read { .. }), "{msg}");
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
+
+    #[test]
+    fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..2048)) {
+        check_no_panic(bytes);
+    }
+
+    #[test]
+    fn random_gzip_never_panics(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
+        let mut gz = vec![0x1f, 0x8b];
+        gz.extend(bytes);
+        check_no_panic(gz);
+    }
+
+    #[test]
+    fn random_text_tokens_never_panic(
+        tokens in proptest::collection::vec(
+            prop_oneof![
+                Just("FLASER".to_string()), Just("ODOM".to_string()), Just("ROBOTLASER1".to_string()),
+                Just("RLASER".to_string()), Just("\n".to_string()), Just("nan".to_string()),
+                "-?[0-9]{1,6}(\\.[0-9]{1,4})?", "[a-z]{1,5}", Just("1e308".to_string()),
+            ],
+            0..80,
+        )
+    ) {
+        check_no_panic(tokens.join(" ").into_bytes());
+    }
+
+    #[test]
+    fn mutated_real_lines_never_panic(
+        pick in any::<proptest::sample::Index>(),
+        mutation in 0u8..6,
+        at in any::<proptest::sample::Index>(),
+        junk in "[ -~]{0,12}",
+        byte in any::<u8>(),
+    ) {
+        let lines = sample_lines();
+        let line = &lines[pick.index(lines.len())];
+        let mut tokens: Vec<String> = line.split_whitespace().map(str::to_string).collect();
+        let i = at.index(tokens.len().max(1));
+        let mutated: Vec<u8> = match mutation {
+            0 => { if i < tokens.len() { tokens.remove(i); } tokens.join(" ").into_bytes() }
+            1 => { if i < tokens.len() { let t = tokens[i].clone(); tokens.insert(i, t); } tokens.join(" ").into_bytes() }
+            2 => { if i < tokens.len() { tokens[i].clone_from(&junk); } tokens.join(" ").into_bytes() }
+            3 => line.as_bytes()[..at.index(line.len() + 1)].to_vec(),
+            4 => { tokens.insert(i.min(tokens.len()), junk.clone()); tokens.join(" ").into_bytes() }
+            _ => { let mut b = line.as_bytes().to_vec(); b.insert(at.index(b.len() + 1), byte); b }
+        };
+        // The intact line first (it must read), then the mutated one.
+        let mut bytes = format!("{line}\n").into_bytes();
+        bytes.extend(mutated);
+        bytes.push(b'\n');
+        check_no_panic(bytes);
+    }
+}
