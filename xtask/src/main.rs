@@ -6,6 +6,8 @@
 //!
 //! `cargo xtask` with no arguments lists the tasks and says which are built.
 
+mod eval;
+
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
@@ -30,7 +32,7 @@ enum Task {
     /// Simulate a built-in world and write a CARMEN log with ground truth.
     Sim,
     /// Evaluate a trajectory against a relations file (Kümmerle et al. 2009).
-    Eval,
+    Eval(eval::EvalArgs),
 }
 
 impl Task {
@@ -40,7 +42,7 @@ impl Task {
         ("run", Some("issue 7: segment SLAM end to end")),
         ("reproduce", Some("issue 3: reproduce the paper's inconsistency study")),
         ("sim", Some("issue 4: indoor world simulator and segment extraction")),
-        ("eval", Some("issue 6: io and the relations metric")),
+        ("eval", None),
     ];
 }
 
@@ -84,6 +86,6 @@ fn main() -> Result<()> {
         Some(Task::Run) => not_built("run"),
         Some(Task::Reproduce) => not_built("reproduce"),
         Some(Task::Sim) => not_built("sim"),
-        Some(Task::Eval) => not_built("eval"),
+        Some(Task::Eval(args)) => eval::run(&args),
     }
 }
