@@ -312,3 +312,29 @@ proptest! {
         let _ = read(bytes);
     }
 }
+
+#[test]
+fn a_real_log_round_trips_through_mcap() {
+    let Some(root) = segslam_io::datasets::data_root() else {
+        println!("skipped: SEGSLAM_DATA is unset");
+        return;
+    };
+    for name in ["intel", "fr-clinic"] {
+        let d = segslam_io::Dataset::open(&root, name).unwrap();
+        let scans: Vec<_> = d.log.scans().take(300).collect();
+        let mut rec =
+            RunRecorder::new(Cursor::new(Vec::new()), "mem", RecorderConfig::default()).unwrap();
+        for s in &scans {
+            rec.scan(&s.scan).unwrap();
+            rec.odometry(&s.odometry()).unwrap();
+            rec.estimate(s.scan.timestamp, &s.odometry_pose, None).unwrap();
+        }
+        let bytes = rec.finish().unwrap().into_inner();
+        let back = read(bytes).unwrap();
+        assert_eq!(back.scans.len(), scans.len());
+        for (b, s) in back.scans.iter().zip(&scans) {
+            assert_eq!(b, &s.scan, "{name}");
+        }
+        assert_eq!(back.odometry, scans.iter().map(|s| s.odometry()).collect::<Vec<_>>());
+    }
+}

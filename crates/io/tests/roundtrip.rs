@@ -291,3 +291,45 @@ fn belgioioso_synthetic_odometry() {
     let again = SyntheticOdometry::from_log(&d.log, &SyntheticOdometryConfig::default()).unwrap();
     assert_eq!(again, run);
 }
+
+#[test]
+fn belgioioso_map_export() {
+    use nalgebra::{Matrix2, Vector2};
+    use segslam_io::map::{MapSegment, MapSnapshot, MapSvg, SvgStyle};
+    let Some(root) = data_root() else {
+        println!("skipped: SEGSLAM_DATA is unset");
+        return;
+    };
+    let d = Dataset::open(&root, "belgioioso").unwrap();
+    let run = SyntheticOdometry::from_log(&d.log, &SyntheticOdometryConfig::default()).unwrap();
+    // A stand-in map (no extraction here): one segment per 40th scan, from its first to its
+    // last valid beam end point in the world frame.
+    let mut segments = Vec::new();
+    for (k, s) in run.steps.iter().enumerate().step_by(40) {
+        let pts: Vec<Vector2<f64>> = (0..s.scan.len()).filter_map(|i| s.scan.point(i)).collect();
+        if let (Some(a), Some(b)) = (pts.first(), pts.last()) {
+            let world = s.reference.compose(&s.scan.robot_from_sensor);
+            let (a, b) = (world.transform_point(a), world.transform_point(b));
+            if let Ok(seg) = segslam_geometry::Segment::from_endpoints(a, b) {
+                let cov = Matrix2::new(1e-3 * (k as f64 + 1.0), 1e-5, 1e-5, 1e-5);
+                segments.push(MapSegment::new(k as u64, seg, cov).unwrap());
+            }
+        }
+    }
+    let map = MapSnapshot { timestamp: 0.0, segments };
+    let json = tmp("belgioioso.map.json");
+    map.write_json(&json).unwrap();
+    assert_eq!(MapSnapshot::read_json(&json).unwrap(), map);
+    let reference: Vec<Pose2> = run.steps.iter().map(|s| s.reference).collect();
+    let odometry: Vec<Pose2> = run.steps.iter().map(|s| s.odometry_pose).collect();
+    let svg = tmp("belgioioso.svg");
+    MapSvg::new(&map, SvgStyle { labels: true, ..SvgStyle::default() })
+        .trajectory("corrected poses", "#2ca02c", &reference)
+        .trajectory("synthetic odometry", "#d62728", &odometry)
+        .write(&svg)
+        .unwrap();
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert_eq!(text.matches("<polyline").count(), 2);
+    assert_eq!(text.matches("<line ").count(), map.segments.len());
+    println!("wrote {} and {}", json.display(), svg.display());
+}

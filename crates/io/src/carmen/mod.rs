@@ -321,3 +321,55 @@ impl CarmenRecord {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn deg(x: f64) -> f64 {
+        x.to_radians()
+    }
+
+    #[test]
+    fn flaser_angles_follow_carmen_get_fov() {
+        // (beams, first angle, step) in degrees: carmen_laser_get_fov() as the datasets
+        // README quotes it, centred, right to left.
+        for (n, first, step) in
+            [(180, -89.5, 1.0), (181, -90.0, 1.0), (360, -89.75, 0.5), (361, -90.0, 0.5)]
+        {
+            let (a, r) = FlaserAngles::Carmen.layout(n);
+            assert!((a - deg(first)).abs() < 1e-12 && (r - deg(step)).abs() < 1e-12, "{n}");
+            let last = a + (n - 1) as f64 * r;
+            assert!((last + a).abs() < 1e-12, "{n}: symmetric about the x axis");
+        }
+        let (a, r) = FlaserAngles::Spread180.layout(180);
+        assert!((a + deg(90.0)).abs() < 1e-12 && (r - std::f64::consts::PI / 179.0).abs() < 1e-15);
+        assert_eq!(FlaserAngles::Carmen.layout(1), (0.0, 0.0));
+        assert_eq!(FlaserAngles::Carmen.layout(0), (0.0, 0.0));
+    }
+
+    #[test]
+    fn configurations_are_validated() {
+        CarmenConfig::default().validate().unwrap();
+        CarmenConfig::exact().validate().unwrap();
+        let bad = [
+            CarmenConfig { flaser_max_range: 0.0, ..CarmenConfig::default() },
+            CarmenConfig { max_range_fraction: 1.5, ..CarmenConfig::default() },
+            CarmenConfig { range_min: 100.0, ..CarmenConfig::default() },
+            CarmenConfig { range_min: f64::NAN, ..CarmenConfig::default() },
+            CarmenConfig {
+                front_laser_offset: Some(Pose2 { x: f64::NAN, y: 0.0, theta: 0.0 }),
+                ..CarmenConfig::default()
+            },
+            CarmenConfig { max_line_bytes: 3, ..CarmenConfig::default() },
+        ];
+        for c in bad {
+            assert!(matches!(c.validate(), Err(IoError::Config { .. })), "{c:?}");
+        }
+        let json = serde_json::to_string(&CarmenConfig::default()).unwrap();
+        let back: CarmenConfig = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, CarmenConfig::default());
+        let partial: CarmenConfig = serde_json::from_str(r#"{"flaser_max_range": 50.0}"#).unwrap();
+        assert!((partial.flaser_max_range - 50.0).abs() < 1e-15);
+    }
+}
