@@ -99,7 +99,7 @@ fn read(bytes: Vec<u8>) -> Result<McapRun, IoError> {
         Cursor::new(bytes),
         "mem.mcap",
         McapReadConfig::default(),
-    ))
+    )?)
 }
 
 #[test]
@@ -242,6 +242,7 @@ fn foxglove_laserscan_channels_of_other_producers_are_read() {
     let bytes = w.into_inner().into_inner();
     let items: Vec<McapItem> =
         McapSource::from_reader(Cursor::new(bytes.clone()), "x.mcap", McapReadConfig::default())
+            .unwrap()
             .collect::<Result<_, _>>()
             .unwrap();
     assert_eq!(items.len(), 2);
@@ -257,6 +258,13 @@ fn foxglove_laserscan_channels_of_other_producers_are_read() {
     assert!(matches!(&items[1], McapItem::Other { encoding, .. } if encoding == "protobuf"));
     let run = read(bytes).unwrap();
     assert_eq!(run.any_scans().len(), 1);
+}
+
+#[test]
+fn read_configurations_are_validated() {
+    let bad = McapReadConfig { range_min: 5.0, range_max: 1.0, ..McapReadConfig::default() };
+    let e = McapSource::from_reader(Cursor::new(Vec::new()), "x", bad).unwrap_err();
+    assert!(matches!(e, IoError::Config { .. }), "{e}");
 }
 
 #[test]

@@ -601,6 +601,35 @@ pub struct McapReadConfig {
     pub record_length_limit: usize,
 }
 
+impl McapReadConfig {
+    /// Checks the configuration.
+    ///
+    /// # Errors
+    /// [`IoError::Config`] unless `0 <= range_min < range_max`, both finite, and the record
+    /// limit is at least 1 KiB.
+    pub fn validate(&self) -> Result<(), IoError> {
+        let ok = self.range_min.is_finite()
+            && self.range_max.is_finite()
+            && self.range_min >= 0.0
+            && self.range_min < self.range_max;
+        if !ok {
+            return Err(IoError::Config {
+                what: "range_min, range_max",
+                value: format!("{}, {}", self.range_min, self.range_max),
+                expected: "finite, with 0 <= range_min < range_max (m)",
+            });
+        }
+        if self.record_length_limit < 1024 {
+            return Err(IoError::Config {
+                what: "record_length_limit",
+                value: self.record_length_limit.to_string(),
+                expected: "at least 1024 bytes",
+            });
+        }
+        Ok(())
+    }
+}
+
 impl Default for McapReadConfig {
     /// `range_min` 0.001 m (0 is "no return"), `range_max` 1000 m, records up to 256 MiB.
     fn default() -> Self {
@@ -687,32 +716,38 @@ impl McapSource {
     /// Opens an MCAP file.
     ///
     /// # Errors
-    /// [`IoError::File`] if it cannot be opened.
+    /// [`IoError::Config`] for a bad configuration, [`IoError::File`] if the file cannot be
+    /// opened.
     pub fn open(path: impl AsRef<Path>, config: McapReadConfig) -> Result<Self, IoError> {
         let path = path.as_ref();
+        config.validate()?;
         let file = File::open(path).map_err(|source| IoError::File {
             file: path.to_path_buf(),
             action: "open for reading",
             source,
         })?;
-        Ok(Self::from_reader(BufReader::new(file), path, config))
+        Self::from_reader(BufReader::new(file), path, config)
     }
 
     /// Reads from any reader, naming it `label` in errors.
+    ///
+    /// # Errors
+    /// [`IoError::Config`] for a bad configuration.
     pub fn from_reader(
         reader: impl Read + Send + 'static,
         label: impl Into<PathBuf>,
         config: McapReadConfig,
-    ) -> Self {
+    ) -> Result<Self, IoError> {
+        config.validate()?;
         let options = ::mcap::sans_io::LinearReaderOptions::default()
             .with_record_length_limit(config.record_length_limit);
         let boxed: Box<dyn Read + Send> = Box::new(reader);
-        Self {
+        Ok(Self {
             messages: ::mcap::io::MessageReader::new_with_options(boxed, options),
             label: label.into(),
             config,
             failed: false,
-        }
+        })
     }
 
     fn decode(&self, m: &::mcap::Message<'_>) -> Result<McapItem, IoError> {
