@@ -6,6 +6,9 @@
 //!
 //! `cargo xtask` with no arguments lists the tasks and says which are built.
 
+mod plot;
+mod reproduce;
+
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
@@ -26,7 +29,7 @@ enum Task {
     /// Run SLAM on a dataset, a log file or a simulated world.
     Run,
     /// Reproduce the paper's Section 2 figures (inconsistency study).
-    Reproduce,
+    Reproduce(reproduce::ReproduceArgs),
     /// Simulate a built-in world and write a CARMEN log with ground truth.
     Sim,
     /// Evaluate a trajectory against a relations file (Kümmerle et al. 2009).
@@ -38,7 +41,7 @@ impl Task {
     const ALL: &'static [(&'static str, Option<&'static str>)] = &[
         ("demo", Some("issue 7: segment SLAM end to end")),
         ("run", Some("issue 7: segment SLAM end to end")),
-        ("reproduce", Some("issue 3: reproduce the paper's inconsistency study")),
+        ("reproduce", None),
         ("sim", Some("issue 4: indoor world simulator and segment extraction")),
         ("eval", Some("issue 6: io and the relations metric")),
     ];
@@ -82,7 +85,7 @@ fn main() -> Result<()> {
             Ok(())
         }
         Some(Task::Run) => not_built("run"),
-        Some(Task::Reproduce) => not_built("reproduce"),
+        Some(Task::Reproduce(args)) => reproduce::run(&args),
         Some(Task::Sim) => not_built("sim"),
         Some(Task::Eval) => not_built("eval"),
     }

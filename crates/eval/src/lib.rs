@@ -2,6 +2,10 @@
 //!
 //! Evaluation of estimates against ground truth.
 //!
-//! **Not built yet.** What will land here: NEES per step, median NEES and ANEES over Monte
-//! Carlo runs with their chi-square bounds; the relations metric of Kummerle et al. 2009;
-//! absolute trajectory error.
+//! **Built:** [`nees`]: the NEES of the paper's Eq. 30 per step, and over Monte Carlo runs
+//! the ANEES and the median NEES with their chi-square bounds.
+//!
+//! **Not built yet:** the relations metric of Kümmerle et al. 2009; absolute trajectory
+//! error.
+
+pub mod nees;

@@ -1,0 +1,64 @@
+//! The error type of the estimators crate.
+
+use segslam_association::AssociationError;
+use segslam_geometry::GeometryError;
+
+use crate::FeatureId;
+
+/// Everything that can go wrong in an estimator. Each variant says where and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum EstimatorError {
+    /// A configuration or constructor argument outside its valid range.
+    #[error("estimator config: {what} = {value} is invalid ({why})")]
+    Config {
+        /// Which parameter.
+        what: &'static str,
+        /// The offending value, printed.
+        value: String,
+        /// Why it is refused.
+        why: &'static str,
+    },
+    /// A non-finite number in an input (odometry increment, covariance, observation).
+    #[error("{what} must be finite, got {value}")]
+    NonFinite {
+        /// Which input.
+        what: &'static str,
+        /// The offending value.
+        value: f64,
+    },
+    /// A covariance that is not symmetric positive (semi-)definite where it must be.
+    #[error("{what} is not symmetric positive definite: {why}")]
+    NotPositiveDefinite {
+        /// Which matrix (e.g. "odometry covariance Q", "innovation covariance S").
+        what: &'static str,
+        /// Why, in words (smallest eigenvalue, failed Cholesky, asymmetry).
+        why: String,
+    },
+    /// A feature id that is not (or no longer) in the map.
+    #[error("no map feature with id {0:?}")]
+    UnknownFeature(FeatureId),
+    /// An associator's hypothesis that does not fit the observations and the map.
+    #[error("association hypothesis is invalid: {0}")]
+    BadHypothesis(String),
+    /// Something this estimator does not support (e.g. a feature kind, a measurement form).
+    #[error("{estimator} does not support {what}")]
+    Unsupported {
+        /// The estimator's name.
+        estimator: &'static str,
+        /// What was asked, in words.
+        what: String,
+    },
+    /// The state became non-finite: numerical breakdown.
+    #[error("estimator state became non-finite after {step}")]
+    Diverged {
+        /// The step that produced it (predict, update, add).
+        step: &'static str,
+    },
+    /// An error from the geometry crate (unsupported pairing, broken symmetry, ...).
+    #[error(transparent)]
+    Geometry(#[from] GeometryError),
+    /// An error from the associator.
+    #[error(transparent)]
+    Association(#[from] AssociationError),
+}

@@ -1,0 +1,596 @@
+//! The SPMap EKF core shared by the global and the local EKF: a robot and a list of elements
+//! (map features, and for the local EKF the old world frame) in one base frame, with the full
+//! covariance of their perturbations in faer.
+//!
+//! Layout of the state: `[p_R (3) | p_E1 (dof_1) | p_E2 (dof_2) | ...]`, each element at its
+//! `offset`. The covariance `P` is kept exactly symmetric (mirrored after every step).
+//!
+//! Written for clarity first, but shaped for speed: all pairings of one update are stacked
+//! into a single rank-k correction `P ← P − K Kᵀ` (`K = P Hᵀ L⁻ᵀ`, `S = L Lᵀ`), the only
+//! `O(N²)` operation of an update, done by one faer product with `Par::Seq`.
+
+use faer::linalg::matmul::matmul;
+use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
+use faer::{Accum, Mat, MatRef, Par, Side};
+use nalgebra::{Matrix3, Vector3};
+use segslam_association::{Associator, CompatibilityModel, Hypothesis, Innovation, Pairing};
+use segslam_geometry::{
+    FeatureKind, Gaussian, Observation, Pose2, Segment, apply_perturbation, new_feature_jacobians,
+};
+
+use crate::estimator::{
+    additive_to_perturbation, check_increment, check_observation, check_psd,
+    perturbation_to_additive, symmetrize3,
+};
+use crate::frames::change_of_base;
+use crate::measurement::{MeasurementForm, MeasurementLinearization, linearize_pairing};
+use crate::{EkfConfig, EstimatorError, FeatureId, MapFeature, UpdateReport};
+
+/// One element of the state besides the robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Element {
+    pub(crate) kind: FeatureKind,
+    /// `x̂_BE`: the element's frame in the filter's base frame.
+    pub(crate) estimate: Pose2,
+    /// First row of its perturbation in the state.
+    pub(crate) offset: usize,
+    pub(crate) id: FeatureId,
+    pub(crate) label: Option<u64>,
+    pub(crate) extent: Option<(f64, f64)>,
+    /// The old world frame of the local EKF: never paired, never reported as a feature.
+    pub(crate) anchor: bool,
+}
+
+/// The EKF state and the operations on it.
+#[derive(Debug, Clone)]
+pub(crate) struct SpMapFilter {
+    /// `x̂_BR`: the robot in the base frame.
+    pub(crate) robot: Pose2,
+    pub(crate) elements: Vec<Element>,
+    /// Covariance of the stacked perturbations (symmetric).
+    pub(crate) p: Mat<f64>,
+    pub(crate) form: MeasurementForm,
+    /// Margin (m) of the segment-overlap geometric gate.
+    pub(crate) overlap_margin: f64,
+    next_id: u64,
+}
+
+impl SpMapFilter {
+    /// A filter whose base frame is the world, the robot at `initial` (additive covariance).
+    pub(crate) fn new(
+        initial: &Gaussian<Pose2>,
+        config: &EkfConfig,
+    ) -> Result<Self, EstimatorError> {
+        config.validate()?;
+        if !initial.mean.is_finite() {
+            return Err(EstimatorError::NonFinite { what: "initial robot pose", value: f64::NAN });
+        }
+        check_psd(&initial.cov, "initial robot covariance")?;
+        let prr = additive_to_perturbation(&initial.mean, &initial.cov);
+        Ok(Self {
+            robot: initial.mean,
+            elements: Vec::new(),
+            p: Mat::from_fn(3, 3, |i, j| prr[(i, j)]),
+            form: config.measurement,
+            overlap_margin: config.segment_overlap_margin,
+            next_id: 0,
+        })
+    }
+
+    pub(crate) fn dim(&self) -> usize {
+        self.p.nrows()
+    }
+
+    /// Adds the old world frame as an element: at the start the base *is* the world, so it
+    /// sits at the origin with zero covariance (the local EKF).
+    pub(crate) fn add_anchor(&mut self) {
+        let n = self.dim();
+        self.p.resize_with(n + 3, n + 3, |_, _| 0.0);
+        self.elements.push(Element {
+            kind: FeatureKind::Robot,
+            estimate: Pose2::IDENTITY,
+            offset: n,
+            id: FeatureId(u64::MAX),
+            label: None,
+            extent: None,
+            anchor: true,
+        });
+    }
+
+    fn anchor(&self) -> Option<&Element> {
+        self.elements.iter().find(|e| e.anchor)
+    }
+
+    /// Indices (into `elements`) of the map features, in order.
+    pub(crate) fn feature_indices(&self) -> Vec<usize> {
+        (0..self.elements.len()).filter(|&i| !self.elements[i].anchor).collect()
+    }
+
+    /// The 3x3 block `P[a.., b..]` (padded with zeros outside `da x db`).
+    fn block(&self, a: usize, da: usize, b: usize, db: usize) -> Matrix3<f64> {
+        let mut m = Matrix3::zeros();
+        for i in 0..da {
+            for j in 0..db {
+                m[(i, j)] = self.p[(a + i, b + j)];
+            }
+        }
+        m
+    }
+
+    fn check_finite(&self, step: &'static str) -> Result<(), EstimatorError> {
+        let ok = self.robot.is_finite()
+            && self.elements.iter().all(|e| e.estimate.is_finite())
+            && (0..self.dim()).all(|j| (0..self.dim()).all(|i| self.p[(i, j)].is_finite()));
+        if ok { Ok(()) } else { Err(EstimatorError::Diverged { step }) }
+    }
+
+    /// Mirrors the lower triangle onto the upper one after averaging: exact symmetry.
+    fn symmetrize(&mut self) {
+        let n = self.dim();
+        for j in 0..n {
+            for i in j + 1..n {
+                let v = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
+                self.p[(i, j)] = v;
+                self.p[(j, i)] = v;
+            }
+        }
+    }
+
+    /// Paper Eqs. 5-6 with SPMap perturbations: `x̂_R ← x̂_R ⊕ û`,
+    /// `P_RR ← J P_RR Jᵀ + Q_d`, `P_RX ← J P_RX`, with `J = J_û` (the robot perturbation moved
+    /// to the end of the increment) and `Q_d = J2⊕{⊖û, 0} Q J2⊕ᵀ` (the increment's additive
+    /// noise as a perturbation at its end).
+    pub(crate) fn predict(&mut self, u: &Pose2, q: &Matrix3<f64>) -> Result<(), EstimatorError> {
+        check_increment(u, q)?;
+        let j = u.j_transfer();
+        let rot = u.inverse().j_compose_wrt_second();
+        let qd = rot * q * rot.transpose();
+        let n = self.dim();
+        for c in 3..n {
+            let col = Vector3::new(self.p[(0, c)], self.p[(1, c)], self.p[(2, c)]);
+            let new = j * col;
+            for r in 0..3 {
+                self.p[(r, c)] = new[r];
+                self.p[(c, r)] = new[r];
+            }
+        }
+        let prr = symmetrize3(&(j * self.block(0, 3, 0, 3) * j.transpose() + qd));
+        for r in 0..3 {
+            for c in 0..3 {
+                self.p[(r, c)] = prr[(r, c)];
+            }
+        }
+        self.robot = self.robot.compose(u);
+        self.check_finite("predict")
+    }
+
+    /// Linearises observation `obs` against element `e`.
+    pub(crate) fn linearize(
+        &self,
+        obs: &Observation,
+        e: usize,
+    ) -> Result<MeasurementLinearization, EstimatorError> {
+        let el = &self.elements[e];
+        linearize_pairing(self.form, &self.robot, obs, &el.estimate, el.kind)
+    }
+
+    /// `S = H_x P H_xᵀ + noise` of one linearised pairing with element `e`.
+    fn innovation_covariance(&self, l: &MeasurementLinearization, e: usize) -> Matrix3<f64> {
+        let el = &self.elements[e];
+        let (fo, fd) = (el.offset, el.kind.dof());
+        let (hr, hf) = (&l.wrt_robot, &l.wrt_feature);
+        let prr = self.block(0, 3, 0, 3);
+        let prf = self.block(0, 3, fo, fd);
+        let pff = self.block(fo, fd, fo, fd);
+        let s = hr * prr * hr.transpose()
+            + hr * prf * hf.transpose()
+            + hf * prf.transpose() * hr.transpose()
+            + hf * pff * hf.transpose()
+            + l.noise;
+        symmetrize3(&s)
+    }
+
+    /// `H_a P H_bᵀ` for two linearised pairings with elements `ea`, `eb`.
+    fn cross(
+        &self,
+        la: &MeasurementLinearization,
+        ea: usize,
+        lb: &MeasurementLinearization,
+        eb: usize,
+    ) -> Matrix3<f64> {
+        let (a, b) = (&self.elements[ea], &self.elements[eb]);
+        let blocks = [(0, 3, &la.wrt_robot), (a.offset, a.kind.dof(), &la.wrt_feature)];
+        let others = [(0, 3, &lb.wrt_robot), (b.offset, b.kind.dof(), &lb.wrt_feature)];
+        let mut out = Matrix3::zeros();
+        for (ra, da, ha) in blocks {
+            for (rb, db, hb) in others {
+                out += ha * self.block(ra, da, rb, db) * hb.transpose();
+            }
+        }
+        out
+    }
+
+    /// The EKF correction (paper Eq. 12) with all `pairings` stacked into one update:
+    /// `C = P H_xᵀ`, `S = H_x C + N = L Lᵀ`, `K = C L⁻ᵀ`, `p̂ = −K L⁻¹ h`, `P ← P − K Kᵀ`;
+    /// then `x̂ ← x̂ ⊕ Bᵀ p̂` for the robot and every element. Returns `(hᵀ S⁻¹ h, dim h)`.
+    ///
+    /// The state is unchanged if `S` is not positive definite.
+    #[allow(non_snake_case, reason = "the paper's symbols")]
+    pub(crate) fn correct(
+        &mut self,
+        pairings: &[(usize, MeasurementLinearization)],
+    ) -> Result<(f64, usize), EstimatorError> {
+        let n = self.dim();
+        let m: usize = pairings.iter().map(|(_, l)| l.dim).sum();
+        if m == 0 {
+            return Ok((0.0, 0));
+        }
+        // C = P H_xᵀ (n x m); H_x is zero outside the robot and the paired feature.
+        let mut C = Mat::<f64>::zeros(n, m);
+        let mut row0 = 0;
+        for (e, l) in pairings {
+            let el = &self.elements[*e];
+            let (fo, fd) = (el.offset, el.kind.dof());
+            for r in 0..l.dim {
+                for i in 0..n {
+                    let mut acc = 0.0;
+                    for k in 0..3 {
+                        acc += self.p[(i, k)] * l.wrt_robot[(r, k)];
+                    }
+                    for k in 0..fd {
+                        acc += self.p[(i, fo + k)] * l.wrt_feature[(r, k)];
+                    }
+                    C[(i, row0 + r)] = acc;
+                }
+            }
+            row0 += l.dim;
+        }
+        // S = H_x C + N, with the observation noises independent (block diagonal N).
+        let mut S = Mat::<f64>::zeros(m, m);
+        let mut h = Mat::<f64>::zeros(m, 1);
+        let mut ra = 0;
+        for (e, l) in pairings {
+            let el = &self.elements[*e];
+            let (fo, fd) = (el.offset, el.kind.dof());
+            for r in 0..l.dim {
+                h[(ra + r, 0)] = l.h[r];
+                for col in 0..m {
+                    let mut acc = 0.0;
+                    for k in 0..3 {
+                        acc += l.wrt_robot[(r, k)] * C[(k, col)];
+                    }
+                    for k in 0..fd {
+                        acc += l.wrt_feature[(r, k)] * C[(fo + k, col)];
+                    }
+                    S[(ra + r, col)] = acc;
+                }
+                for c in 0..l.dim {
+                    S[(ra + r, ra + c)] += l.noise[(r, c)];
+                }
+            }
+            ra += l.dim;
+        }
+        for j in 0..m {
+            for i in j + 1..m {
+                let v = 0.5 * (S[(i, j)] + S[(j, i)]);
+                S[(i, j)] = v;
+                S[(j, i)] = v;
+            }
+        }
+        let llt = S.llt(Side::Lower).map_err(|e| EstimatorError::NotPositiveDefinite {
+            what: "innovation covariance S",
+            why: format!("Cholesky failed ({e:?}) for {} pairing(s)", pairings.len()),
+        })?;
+        let L = llt.L();
+        // Kᵀ = L⁻¹ Cᵀ and y = L⁻¹ h: never an explicit inverse.
+        let mut Kt = C.transpose().to_owned();
+        solve_lower_triangular_in_place(L, Kt.as_mut(), Par::Seq);
+        solve_lower_triangular_in_place(L, h.as_mut(), Par::Seq);
+        let nis: f64 = (0..m).map(|i| h[(i, 0)] * h[(i, 0)]).sum();
+        // p̂ = −K y.
+        let mut dp = Mat::<f64>::zeros(n, 1);
+        matmul(dp.as_mut(), Accum::Replace, Kt.transpose(), h.as_ref(), -1.0, Par::Seq);
+        // P ← P − K Kᵀ: a symmetric rank-m downdate, then exact symmetry.
+        matmul(self.p.as_mut(), Accum::Add, Kt.transpose(), Kt.as_ref(), -1.0, Par::Seq);
+        self.symmetrize();
+        let d: Vec<f64> = (0..n).map(|i| dp[(i, 0)]).collect();
+        self.robot = apply_perturbation(&self.robot, FeatureKind::Robot, &d[0..3])?;
+        for el in &mut self.elements {
+            let dof = el.kind.dof();
+            el.estimate =
+                apply_perturbation(&el.estimate, el.kind, &d[el.offset..el.offset + dof])?;
+        }
+        self.check_finite("update")?;
+        Ok((nis, m))
+    }
+
+    /// The geometric update of a paired segment: its extent grows to cover the observed
+    /// segment's endpoints (projected on the map segment).
+    fn extend(&mut self, e: usize, obs: &Observation) {
+        let robot = self.robot;
+        let el = &mut self.elements[e];
+        let (Some((a, b)), Some(seen)) = (el.extent, obs.segment_geometry()) else {
+            return;
+        };
+        if let Ok(map) = Segment::new(el.estimate, a, b) {
+            let grown = map.extended_with(&seen.in_frame(&robot));
+            el.extent = Some((grown.start(), grown.end()));
+        }
+    }
+
+    /// Adds an observation as a new feature of the same kind (paper Eqs. 13-14):
+    /// `x̂_F = x̂_R ⊕ ẑ`, `P_FX = G_R P_RX`, `P_FF = G_R P_RR G_Rᵀ + G_E R G_Eᵀ`.
+    pub(crate) fn augment(&mut self, obs: &Observation) -> Result<FeatureId, EstimatorError> {
+        let jac = new_feature_jacobians(&self.robot, &obs.robot_from_feature, obs.kind, obs.kind)?;
+        let (n, d) = (self.dim(), jac.dof);
+        let g_r = jac.wrt_robot;
+        self.p.resize_with(n + d, n + d, |_, _| 0.0);
+        for c in 0..n {
+            let col = Vector3::new(self.p[(0, c)], self.p[(1, c)], self.p[(2, c)]);
+            let new = g_r * col;
+            for r in 0..d {
+                self.p[(n + r, c)] = new[r];
+                self.p[(c, n + r)] = new[r];
+            }
+        }
+        let pff = symmetrize3(
+            &(g_r * self.block(0, 3, 0, 3) * g_r.transpose()
+                + jac.wrt_observation * obs.cov * jac.wrt_observation.transpose()),
+        );
+        for r in 0..d {
+            for c in 0..d {
+                self.p[(n + r, n + c)] = pff[(r, c)];
+            }
+        }
+        let id = FeatureId(self.next_id);
+        self.next_id += 1;
+        self.elements.push(Element {
+            kind: obs.kind,
+            estimate: jac.world_from_feature,
+            offset: n,
+            id,
+            label: obs.id,
+            extent: obs.extent,
+            anchor: false,
+        });
+        self.check_finite("add")?;
+        Ok(id)
+    }
+
+    /// Removes a map feature: its rows and columns leave the covariance (marginalisation).
+    pub(crate) fn remove(&mut self, id: FeatureId) -> Result<(), EstimatorError> {
+        let Some(k) = self.elements.iter().position(|e| e.id == id && !e.anchor) else {
+            return Err(EstimatorError::UnknownFeature(id));
+        };
+        let el = self.elements.remove(k);
+        let (o, d, n) = (el.offset, el.kind.dof(), self.dim());
+        let keep = |i: usize| if i < o { i } else { i + d };
+        let old = std::mem::replace(&mut self.p, Mat::zeros(0, 0));
+        self.p = Mat::from_fn(n - d, n - d, |i, j| old[(keep(i), keep(j))]);
+        for e in &mut self.elements {
+            if e.offset > o {
+                e.offset -= d;
+            }
+        }
+        Ok(())
+    }
+
+    /// The stochastic change of base to the robot (paper Eq. 29, generalised to every
+    /// element): each element becomes `x̂_B'E = ⊖x̂_BR ⊕ x̂_BE` with
+    /// `p'_E = p_E + A_E p_R`, `A_E = −B_E J_{x̂_B'E}`; the robot becomes the origin with zero
+    /// covariance. `P' = T P Tᵀ`, done as a row pass and a column pass (`O(N²)`).
+    pub(crate) fn change_base_to_robot(&mut self) -> Result<(), EstimatorError> {
+        let n = self.dim();
+        let robot = self.robot;
+        let mut a = Vec::with_capacity(self.elements.len());
+        for el in &mut self.elements {
+            let bc = change_of_base(&robot, &el.estimate, el.kind);
+            el.estimate = bc.new_from_element;
+            a.push((el.offset, el.kind.dof(), bc.wrt_base));
+        }
+        // Rows: P_X· += A_X P_R· (reads the robot rows, which this pass leaves alone).
+        for &(o, d, ax) in &a {
+            for c in 0..n {
+                let pr = Vector3::new(self.p[(0, c)], self.p[(1, c)], self.p[(2, c)]);
+                let add = ax * pr;
+                for r in 0..d {
+                    self.p[(o + r, c)] += add[r];
+                }
+            }
+        }
+        // Columns: P_·Y += P_·R A_Yᵀ (reads the robot columns, left alone by this pass).
+        for &(o, d, ay) in &a {
+            for r in 0..n {
+                let pr = Vector3::new(self.p[(r, 0)], self.p[(r, 1)], self.p[(r, 2)]);
+                let add = ay * pr;
+                for c in 0..d {
+                    self.p[(r, o + c)] += add[c];
+                }
+            }
+        }
+        for i in 0..n {
+            for k in 0..3 {
+                self.p[(i, k)] = 0.0;
+                self.p[(k, i)] = 0.0;
+            }
+        }
+        self.symmetrize();
+        self.robot = Pose2::IDENTITY;
+        self.check_finite("change of base")
+    }
+
+    /// The robot in the world frame (through the old world frame if there is one), additive
+    /// covariance.
+    pub(crate) fn world_robot(&self) -> Gaussian<Pose2> {
+        let prr = self.block(0, 3, 0, 3);
+        let (mean, cov) = match self.anchor() {
+            None => (self.robot, prr),
+            Some(w) => {
+                // x_WR = ⊖x_BW ⊕ x_BR: p_WR = p_R + A d_W, A = −J_{x̂_WR}.
+                let bc = change_of_base(&w.estimate, &self.robot, FeatureKind::Robot);
+                let a = bc.wrt_base;
+                let prw = self.block(0, 3, w.offset, 3);
+                let pww = self.block(w.offset, 3, w.offset, 3);
+                let cov = prr + prw * a.transpose() + a * prw.transpose() + a * pww * a.transpose();
+                (bc.new_from_element, cov)
+            }
+        };
+        Gaussian { mean, cov: perturbation_to_additive(&mean, &symmetrize3(&cov)) }
+    }
+
+    /// The map features in the world frame with marginal perturbation covariances.
+    pub(crate) fn world_features(&self) -> Vec<MapFeature> {
+        let anchor = self.anchor();
+        self.elements
+            .iter()
+            .filter(|e| !e.anchor)
+            .map(|e| {
+                let d = e.kind.dof();
+                let pff = self.block(e.offset, d, e.offset, d);
+                let (world, cov) = match anchor {
+                    None => (e.estimate, pff),
+                    Some(w) => {
+                        let bc = change_of_base(&w.estimate, &e.estimate, e.kind);
+                        let a = bc.wrt_base;
+                        let pfw = self.block(e.offset, d, w.offset, 3);
+                        let pww = self.block(w.offset, 3, w.offset, 3);
+                        let cov = pff
+                            + pfw * a.transpose()
+                            + a * pfw.transpose()
+                            + a * pww * a.transpose();
+                        (bc.new_from_element, cov)
+                    }
+                };
+                MapFeature {
+                    id: e.id,
+                    kind: e.kind,
+                    world_from_feature: world,
+                    cov: symmetrize3(&cov),
+                    extent: e.extent,
+                    label: e.label,
+                }
+            })
+            .collect()
+    }
+
+    /// The whole update of one scan: association through `associator`, one stacked EKF
+    /// correction, the geometric update of segment extents, then new features (after a
+    /// change of base to the robot when `change_base` is set: the local EKF).
+    pub(crate) fn update(
+        &mut self,
+        observations: &[Observation],
+        associator: &dyn Associator,
+        change_base: bool,
+    ) -> Result<UpdateReport, EstimatorError> {
+        for obs in observations {
+            check_observation(obs)?;
+        }
+        let features = self.feature_indices();
+        let hyp =
+            associator.associate(&View { filter: self, observations, features: &features })?;
+        check_hypothesis(&hyp, observations.len(), features.len())?;
+        let mut lins = Vec::with_capacity(hyp.num_paired());
+        for pair in hyp.pairs() {
+            let e = features[pair.feature];
+            lins.push((e, self.linearize(&observations[pair.observation], e)?));
+        }
+        let (nis, nis_dof) = self.correct(&lins)?;
+        let mut report = UpdateReport { nis, nis_dof, ..UpdateReport::default() };
+        for pair in hyp.pairs() {
+            let e = features[pair.feature];
+            self.extend(e, &observations[pair.observation]);
+            report.paired.push((pair.observation, self.elements[e].id));
+        }
+        let unpaired: Vec<usize> = hyp.unpaired().collect();
+        if change_base && !unpaired.is_empty() {
+            self.change_base_to_robot()?;
+            report.base_changed = true;
+        }
+        for i in unpaired {
+            report.added.push((i, self.augment(&observations[i])?));
+        }
+        Ok(report)
+    }
+
+    /// The full covariance (for inspection and tests).
+    pub(crate) fn covariance(&self) -> MatRef<'_, f64> {
+        self.p.as_ref()
+    }
+}
+
+/// Checks that a hypothesis fits `n` observations and `m` features.
+fn check_hypothesis(hyp: &Hypothesis, n: usize, m: usize) -> Result<(), EstimatorError> {
+    if hyp.pairings.len() != n {
+        return Err(EstimatorError::BadHypothesis(format!(
+            "{} entries for {n} observations",
+            hyp.pairings.len()
+        )));
+    }
+    if let Some(p) = hyp.pairs().find(|p| p.feature >= m) {
+        return Err(EstimatorError::BadHypothesis(format!(
+            "observation {} paired with feature {} of {m}",
+            p.observation, p.feature
+        )));
+    }
+    Ok(())
+}
+
+/// The filter seen by an associator: observations `0..n`, features `0..m` (the non-anchor
+/// elements, in order).
+struct View<'a> {
+    filter: &'a SpMapFilter,
+    observations: &'a [Observation],
+    features: &'a [usize],
+}
+
+impl View<'_> {
+    fn lin(&self, i: usize, j: usize) -> Option<(usize, MeasurementLinearization)> {
+        let e = *self.features.get(j)?;
+        let obs = self.observations.get(i)?;
+        self.filter.linearize(obs, e).ok().map(|l| (e, l))
+    }
+}
+
+impl CompatibilityModel for View<'_> {
+    fn num_observations(&self) -> usize {
+        self.observations.len()
+    }
+
+    fn num_features(&self) -> usize {
+        self.features.len()
+    }
+
+    fn innovation(&self, observation: usize, feature: usize) -> Option<Innovation> {
+        let (e, l) = self.lin(observation, feature)?;
+        Some(Innovation { dim: l.dim, h: l.h, s: self.filter.innovation_covariance(&l, e) })
+    }
+
+    fn cross_covariance(&self, a: Pairing, b: Pairing) -> Matrix3<f64> {
+        match (self.lin(a.observation, a.feature), self.lin(b.observation, b.feature)) {
+            (Some((ea, la)), Some((eb, lb))) => self.filter.cross(&la, ea, &lb, eb),
+            _ => Matrix3::zeros(),
+        }
+    }
+
+    fn geometric_gate(&self, observation: usize, feature: usize) -> bool {
+        let (Some(obs), Some(&e)) =
+            (self.observations.get(observation), self.features.get(feature))
+        else {
+            return false;
+        };
+        let el = &self.filter.elements[e];
+        match (obs.segment_geometry(), el.extent) {
+            (Some(seen), Some((a, b))) => Segment::new(el.estimate, a, b)
+                .map(|map| {
+                    map.overlaps(&seen.in_frame(&self.filter.robot), self.filter.overlap_margin)
+                })
+                .unwrap_or(true),
+            _ => true,
+        }
+    }
+
+    fn known_feature(&self, observation: usize) -> Option<usize> {
+        let label = self.observations.get(observation)?.id?;
+        self.features.iter().position(|&e| self.filter.elements[e].label == Some(label))
+    }
+}

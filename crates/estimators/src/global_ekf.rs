@@ -1,0 +1,94 @@
+//! The standard global SPMap EKF-SLAM of the paper's Section 2.1 (Eqs. 5-14).
+
+use faer::MatRef;
+use nalgebra::Matrix3;
+use segslam_association::Associator;
+use segslam_geometry::{FeatureKind, Gaussian, Observation, Pose2};
+
+use crate::filter::SpMapFilter;
+use crate::{EkfConfig, Estimator, EstimatorError, FeatureId, MapFeature, UpdateReport};
+
+/// The standard EKF-SLAM: robot and features in the world frame, one full covariance.
+///
+/// - prediction (Eqs. 5-6) with SPMap perturbations;
+/// - update (Eqs. 8-12) with the implicit pairing constraint, or the explicit form
+///   ([`EkfConfig::measurement`]), all pairings of a scan stacked into one correction;
+/// - new features (Eqs. 13-14) for the unpaired observations;
+/// - feature deletion (marginalisation), as the paper does after its ref. [10].
+///
+/// Outside the first few updates with angular uncertainty this filter is inconsistent:
+/// that is what the paper's Section 2 shows and what `cargo xtask reproduce` reproduces.
+#[derive(Debug, Clone)]
+pub struct GlobalEkf {
+    filter: SpMapFilter,
+}
+
+impl GlobalEkf {
+    /// A filter with the robot at `initial` (additive world-frame covariance) and no map.
+    ///
+    /// # Errors
+    /// [`EstimatorError::Config`] for a bad configuration, `NonFinite` or
+    /// `NotPositiveDefinite` for a bad initial pose or covariance.
+    pub fn new(config: EkfConfig, initial: &Gaussian<Pose2>) -> Result<Self, EstimatorError> {
+        Ok(Self { filter: SpMapFilter::new(initial, &config)? })
+    }
+
+    /// The full covariance of the stacked perturbations `[p_R, p_F1, ...]` (robot
+    /// perturbation in the robot frame, each feature's in its own frame).
+    #[must_use]
+    pub fn covariance(&self) -> MatRef<'_, f64> {
+        self.filter.covariance()
+    }
+
+    /// Where each feature's perturbation starts in [`covariance`](Self::covariance), with
+    /// its kind, in map order.
+    #[must_use]
+    pub fn layout(&self) -> Vec<(FeatureId, usize, FeatureKind)> {
+        self.filter.elements.iter().map(|e| (e.id, e.offset, e.kind)).collect()
+    }
+
+    /// The robot's perturbation covariance (robot frame), the block `P_RR`.
+    #[must_use]
+    pub fn robot_perturbation_covariance(&self) -> Matrix3<f64> {
+        let p = self.filter.covariance();
+        Matrix3::from_fn(|i, j| p[(i, j)])
+    }
+}
+
+impl Estimator for GlobalEkf {
+    fn name(&self) -> &'static str {
+        "global_ekf"
+    }
+
+    fn predict(&mut self, increment: &Pose2, q: &Matrix3<f64>) -> Result<(), EstimatorError> {
+        self.filter.predict(increment, q)
+    }
+
+    fn update(
+        &mut self,
+        observations: &[Observation],
+        associator: &dyn Associator,
+    ) -> Result<UpdateReport, EstimatorError> {
+        self.filter.update(observations, associator, false)
+    }
+
+    fn robot(&self) -> Gaussian<Pose2> {
+        self.filter.world_robot()
+    }
+
+    fn features(&self) -> Vec<MapFeature> {
+        self.filter.world_features()
+    }
+
+    fn state_dim(&self) -> usize {
+        self.filter.dim()
+    }
+
+    fn remove_feature(&mut self, id: FeatureId) -> Result<(), EstimatorError> {
+        self.filter.remove(id)
+    }
+
+    fn num_features(&self) -> usize {
+        self.filter.elements.len()
+    }
+}

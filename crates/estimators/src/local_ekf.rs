@@ -1,0 +1,95 @@
+//! The reference "local EKF" of the paper's Section 2.3.2: a stochastic change of base to the
+//! robot (Eq. 29) before every new feature.
+
+use nalgebra::Matrix3;
+use segslam_association::Associator;
+use segslam_geometry::{Gaussian, Observation, Pose2};
+
+use crate::filter::SpMapFilter;
+use crate::{EkfConfig, Estimator, EstimatorError, FeatureId, MapFeature, UpdateReport};
+
+/// The paper's reference estimate for the moving robot (Section 2.3.2, Fig. 5).
+///
+/// The filter works in a base frame B, at first the world. Before new features are added,
+/// the base moves to the robot's (true) frame: every element is re-expressed as
+/// `x_B'E = ⊖x_BR ⊕ x_BE` with its perturbation `p'_E = p_E − B_E J_{x̂_B'E} d_R`, and the
+/// robot becomes the origin with zero covariance (Eq. 29). The old world frame stays in the
+/// state as an element of the new base, "frozen": nothing observes it, so it is corrected
+/// only through its correlations. New features then start with the covariance of the
+/// observation alone, and the EKF updates run with the smallest robot angular covariance,
+/// which keeps linearisation errors small.
+///
+/// [`robot`](Estimator::robot) and [`features`](Estimator::features) compose through the
+/// old world frame (`x_WE = ⊖x_BW ⊕ x_BE`) with first-order covariances, so that they are
+/// in the world frame like every estimator's. [`state_dim`](Estimator::state_dim) counts
+/// the old world frame's 3 degrees of freedom.
+#[derive(Debug, Clone)]
+pub struct LocalEkf {
+    filter: SpMapFilter,
+    base_changes: usize,
+}
+
+impl LocalEkf {
+    /// A filter with the robot at `initial` (additive world-frame covariance) and no map.
+    ///
+    /// # Errors
+    /// As [`GlobalEkf::new`](crate::GlobalEkf::new).
+    pub fn new(config: EkfConfig, initial: &Gaussian<Pose2>) -> Result<Self, EstimatorError> {
+        let mut filter = SpMapFilter::new(initial, &config)?;
+        filter.add_anchor();
+        Ok(Self { filter, base_changes: 0 })
+    }
+
+    /// How many changes of base were made so far.
+    #[must_use]
+    pub fn base_changes(&self) -> usize {
+        self.base_changes
+    }
+
+    /// The robot in the current base frame, with its perturbation covariance.
+    #[must_use]
+    pub fn robot_in_base(&self) -> (Pose2, Matrix3<f64>) {
+        let p = self.filter.covariance();
+        (self.filter.robot, Matrix3::from_fn(|i, j| p[(i, j)]))
+    }
+}
+
+impl Estimator for LocalEkf {
+    fn name(&self) -> &'static str {
+        "local_ekf"
+    }
+
+    fn predict(&mut self, increment: &Pose2, q: &Matrix3<f64>) -> Result<(), EstimatorError> {
+        self.filter.predict(increment, q)
+    }
+
+    fn update(
+        &mut self,
+        observations: &[Observation],
+        associator: &dyn Associator,
+    ) -> Result<UpdateReport, EstimatorError> {
+        let report = self.filter.update(observations, associator, true)?;
+        self.base_changes += usize::from(report.base_changed);
+        Ok(report)
+    }
+
+    fn robot(&self) -> Gaussian<Pose2> {
+        self.filter.world_robot()
+    }
+
+    fn features(&self) -> Vec<MapFeature> {
+        self.filter.world_features()
+    }
+
+    fn state_dim(&self) -> usize {
+        self.filter.dim()
+    }
+
+    fn remove_feature(&mut self, id: FeatureId) -> Result<(), EstimatorError> {
+        self.filter.remove(id)
+    }
+
+    fn num_features(&self) -> usize {
+        self.filter.elements.len() - 1
+    }
+}

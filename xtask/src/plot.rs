@@ -1,0 +1,307 @@
+//! Reusable plotting helpers: a [`Figure`] of line-chart panels, written as PNG and SVG with
+//! plotters. The font (DejaVu Sans, `xtask/assets/`) is embedded with `include_bytes!` and
+//! registered once, so no system font library is needed (see `../shared/STACK.md`).
+//!
+//! A [`Figure`] is plain data (serde): the JSON written beside each plot holds exactly the
+//! plotted series.
+
+use std::path::Path;
+use std::sync::OnceLock;
+
+use anyhow::{Context, Result, anyhow};
+use plotters::coord::Shift;
+use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
+use plotters::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// The embedded font.
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+/// Registers the embedded font as "sans-serif" (once per process).
+///
+/// # Errors
+/// If the font cannot be parsed (a corrupt asset).
+pub(crate) fn register_font() -> Result<()> {
+    static DONE: OnceLock<bool> = OnceLock::new();
+    let ok = *DONE.get_or_init(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok()
+    });
+    if ok { Ok(()) } else { Err(anyhow!("the embedded DejaVu Sans font could not be registered")) }
+}
+
+/// How a series is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub(crate) enum Style {
+    /// A solid line.
+    #[default]
+    Line,
+    /// A dashed line (bounds, fitted laws).
+    Dashed,
+    /// Dots, no line.
+    Points,
+}
+
+/// One plotted series.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub(crate) struct Series {
+    /// Legend label.
+    pub(crate) label: String,
+    /// Abscissae.
+    pub(crate) x: Vec<f64>,
+    /// Ordinates (same length).
+    pub(crate) y: Vec<f64>,
+    /// How it is drawn.
+    #[serde(default)]
+    pub(crate) style: Style,
+}
+
+impl Series {
+    /// A solid line.
+    #[must_use]
+    pub(crate) fn line(label: impl Into<String>, x: Vec<f64>, y: Vec<f64>) -> Self {
+        Self { label: label.into(), x, y, style: Style::Line }
+    }
+
+    /// The same series drawn with another style.
+    #[must_use]
+    pub(crate) fn styled(mut self, style: Style) -> Self {
+        self.style = style;
+        self
+    }
+}
+
+/// One chart.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub(crate) struct Panel {
+    /// Title above the chart.
+    pub(crate) title: String,
+    /// Label of the x axis.
+    pub(crate) x_label: String,
+    /// Label of the y axis.
+    pub(crate) y_label: String,
+    /// Logarithmic y axis.
+    #[serde(default)]
+    pub(crate) log_y: bool,
+    /// Fixed y range; computed from the data when absent.
+    #[serde(default)]
+    pub(crate) y_range: Option<(f64, f64)>,
+    /// The series.
+    pub(crate) series: Vec<Series>,
+}
+
+impl Panel {
+    /// A panel with linear axes.
+    #[must_use]
+    pub(crate) fn new(title: &str, x_label: &str, y_label: &str, series: Vec<Series>) -> Self {
+        Self {
+            title: title.into(),
+            x_label: x_label.into(),
+            y_label: y_label.into(),
+            log_y: false,
+            y_range: None,
+            series,
+        }
+    }
+
+    /// The same panel with a logarithmic y axis.
+    #[must_use]
+    pub(crate) fn log_y(mut self) -> Self {
+        self.log_y = true;
+        self
+    }
+
+    /// The same panel with a fixed y range.
+    #[must_use]
+    pub(crate) fn y_range(mut self, lo: f64, hi: f64) -> Self {
+        self.y_range = Some((lo, hi));
+        self
+    }
+}
+
+/// A figure: panels on a grid, filled row by row.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub(crate) struct Figure {
+    /// Short name (file stem), e.g. `fig1`.
+    pub(crate) name: String,
+    /// Title over the whole figure.
+    pub(crate) title: String,
+    /// Grid rows.
+    pub(crate) rows: usize,
+    /// Grid columns.
+    pub(crate) cols: usize,
+    /// The panels.
+    pub(crate) panels: Vec<Panel>,
+}
+
+/// The colour of series `i` (a colour-blind-friendly cycle).
+fn colour(i: usize) -> RGBColor {
+    const CYCLE: [RGBColor; 8] = [
+        RGBColor(0, 114, 178),
+        RGBColor(213, 94, 0),
+        RGBColor(0, 158, 115),
+        RGBColor(204, 121, 167),
+        RGBColor(86, 180, 233),
+        RGBColor(230, 159, 0),
+        RGBColor(0, 0, 0),
+        RGBColor(120, 120, 120),
+    ];
+    CYCLE[i % CYCLE.len()]
+}
+
+fn finite_range(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite() && (!log || *v > 0.0)) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return if log { (0.1, 10.0) } else { (0.0, 1.0) };
+    }
+    if log {
+        return (lo / 1.5, hi * 1.5);
+    }
+    let pad = if hi > lo { 0.05 * (hi - lo) } else { 0.5 * lo.abs().max(1e-9) };
+    (lo - pad, hi + pad)
+}
+
+fn draw_panel<DB, Y>(area: &DrawingArea<DB, Shift>, panel: &Panel, y: Y) -> Result<()>
+where
+    DB: DrawingBackend,
+    Y: AsRangedCoord<Value = f64>,
+    Y::CoordDescType: ValueFormatter<f64>,
+{
+    let (x0, x1) = finite_range(panel.series.iter().flat_map(|s| s.x.iter().copied()), false);
+    let mut chart = ChartBuilder::on(area)
+        .caption(&panel.title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(42)
+        .y_label_area_size(78)
+        .build_cartesian_2d(x0..x1, y)
+        .map_err(|e| anyhow!("chart '{}': {e}", panel.title))?;
+    chart
+        .configure_mesh()
+        .x_desc(panel.x_label.as_str())
+        .y_desc(panel.y_label.as_str())
+        .label_style(("sans-serif", 14))
+        .axis_desc_style(("sans-serif", 16))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(|e| anyhow!("mesh '{}': {e}", panel.title))?;
+    for (i, s) in panel.series.iter().enumerate() {
+        let c = colour(i);
+        let pts: Vec<(f64, f64)> =
+            s.x.iter()
+                .zip(&s.y)
+                .filter(|(x, y)| x.is_finite() && y.is_finite() && (!panel.log_y || **y > 0.0))
+                .map(|(x, y)| (*x, *y))
+                .collect();
+        let legend = move |(x, y): (i32, i32)| {
+            PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(3))
+        };
+        let anno = match s.style {
+            Style::Line => chart.draw_series(LineSeries::new(pts, c.stroke_width(2))),
+            Style::Dashed => chart.draw_series(DashedLineSeries::new(pts, 8, 5, c.stroke_width(2))),
+            Style::Points => {
+                chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 2, c.filled())))
+            }
+        }
+        .map_err(|e| anyhow!("series '{}': {e}", s.label))?;
+        anno.label(s.label.as_str()).legend(legend);
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .label_font(("sans-serif", 14))
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(160, 160, 160))
+        .draw()
+        .map_err(|e| anyhow!("legend '{}': {e}", panel.title))?;
+    Ok(())
+}
+
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> Result<()> {
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let root = root.titled(&fig.title, ("sans-serif", 24)).map_err(|e| anyhow!("{e}"))?;
+    let areas = root.split_evenly((fig.rows, fig.cols));
+    for (area, panel) in areas.iter().zip(&fig.panels) {
+        let (lo, hi) = panel.y_range.unwrap_or_else(|| {
+            finite_range(panel.series.iter().flat_map(|s| s.y.iter().copied()), panel.log_y)
+        });
+        if panel.log_y {
+            draw_panel(area, panel, (lo..hi).log_scale())?;
+        } else {
+            draw_panel(area, panel, lo..hi)?;
+        }
+    }
+    root.present().map_err(|e| anyhow!("{e}"))?;
+    Ok(())
+}
+
+/// The pixel size of a figure: 620 x 460 per panel.
+fn size(fig: &Figure) -> (u32, u32) {
+    (620 * fig.cols as u32, 460 * fig.rows as u32 + 40)
+}
+
+/// Writes `<dir>/<name>.png` and `<dir>/<name>.svg`.
+///
+/// # Errors
+/// If the directory cannot be written or plotters fails.
+pub(crate) fn write(fig: &Figure, dir: &Path) -> Result<()> {
+    register_font()?;
+    if fig.panels.len() > fig.rows * fig.cols {
+        return Err(anyhow!(
+            "figure {}: {} panels on a {}x{} grid",
+            fig.name,
+            fig.panels.len(),
+            fig.rows,
+            fig.cols
+        ));
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let png = dir.join(format!("{}.png", fig.name));
+    draw(BitMapBackend::new(&png, size(fig)).into_drawing_area(), fig)
+        .with_context(|| format!("writing {}", png.display()))?;
+    let svg = dir.join(format!("{}.svg", fig.name));
+    draw(SVGBackend::new(&svg, size(fig)).into_drawing_area(), fig)
+        .with_context(|| format!("writing {}", svg.display()))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn writes_png_and_svg_with_the_embedded_font() {
+        let dir = std::env::temp_dir().join(format!("segslam-plot-test-{}", std::process::id()));
+        let x: Vec<f64> = (0..50).map(f64::from).collect();
+        let fig = Figure {
+            name: "test".into(),
+            title: "A test".into(),
+            rows: 1,
+            cols: 2,
+            panels: vec![
+                Panel::new("lin", "k", "y", vec![Series::line("a", x.clone(), x.clone())]),
+                Panel::new(
+                    "log",
+                    "k",
+                    "y",
+                    vec![
+                        Series::line("b", x.clone(), x.iter().map(|v| 1.0 + v * v).collect())
+                            .styled(Style::Dashed),
+                    ],
+                )
+                .log_y(),
+            ],
+        };
+        write(&fig, &dir).expect("plots");
+        let png = std::fs::read(dir.join("test.png")).expect("png");
+        assert_eq!(&png[1..4], b"PNG");
+        let svg = std::fs::read_to_string(dir.join("test.svg")).expect("svg");
+        assert!(svg.contains("<svg") && svg.contains("A test"));
+        let too_many = Figure { rows: 1, cols: 1, ..fig };
+        assert!(write(&too_many, &dir).is_err());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
