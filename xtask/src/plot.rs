@@ -54,13 +54,24 @@ pub(crate) struct Series {
     /// How it is drawn.
     #[serde(default)]
     pub(crate) style: Style,
+    /// Colour index (into the palette); by position in the panel when absent.
+    #[serde(default)]
+    pub(crate) colour: Option<usize>,
 }
 
 impl Series {
     /// A solid line.
     #[must_use]
     pub(crate) fn line(label: impl Into<String>, x: Vec<f64>, y: Vec<f64>) -> Self {
-        Self { label: label.into(), x, y, style: Style::Line }
+        Self { label: label.into(), x, y, style: Style::Line, colour: None }
+    }
+
+    /// The same series with a fixed colour (palette index), e.g. one per estimator across
+    /// panels. An empty label leaves the series out of the legend.
+    #[must_use]
+    pub(crate) fn colour(mut self, index: usize) -> Self {
+        self.colour = Some(index);
+        self
     }
 
     /// The same series drawn with another style.
@@ -132,6 +143,9 @@ pub(crate) struct Figure {
     pub(crate) cols: usize,
     /// The panels.
     pub(crate) panels: Vec<Panel>,
+    /// Pixel size of one panel; 620 x 460 when absent.
+    #[serde(default)]
+    pub(crate) panel_size: Option<(u32, u32)>,
 }
 
 /// The colour of series `i` (a colour-blind-friendly cycle).
@@ -158,11 +172,36 @@ fn finite_range(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
     if !lo.is_finite() {
         return if log { (0.1, 10.0) } else { (0.0, 1.0) };
     }
+    // Headroom above the data for the legend (upper right).
     if log {
-        return (lo / 1.5, hi * 1.5);
+        let span = (hi / lo).max(10.0);
+        return (lo / 1.5, hi * span.powf(0.45));
     }
     let pad = if hi > lo { 0.05 * (hi - lo) } else { 0.5 * lo.abs().max(1e-9) };
-    (lo - pad, hi + pad)
+    (lo - pad, hi + pad + 0.45 * (hi - lo))
+}
+
+/// Tick labels: whole numbers on long integer-like axes, else a compact general format.
+fn tick(v: f64, span: f64) -> String {
+    if span >= 20.0 {
+        format!("{v:.0}")
+    } else if v == 0.0 || (v.abs() >= 1e-3 && v.abs() < 1e4) {
+        let s = format!("{v:.6}");
+        let s = s.trim_end_matches('0');
+        s.trim_end_matches('.').to_string()
+    } else {
+        format!("{v:.1e}")
+    }
+}
+
+/// The x range: the data's, without padding or headroom.
+fn x_range(panel: &Panel) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in panel.series.iter().flat_map(|s| s.x.iter().copied()).filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() || hi <= lo { (0.0, 1.0) } else { (lo, hi) }
 }
 
 fn draw_panel<DB, Y>(area: &DrawingArea<DB, Shift>, panel: &Panel, y: Y) -> Result<()>
@@ -171,7 +210,7 @@ where
     Y: AsRangedCoord<Value = f64>,
     Y::CoordDescType: ValueFormatter<f64>,
 {
-    let (x0, x1) = finite_range(panel.series.iter().flat_map(|s| s.x.iter().copied()), false);
+    let (x0, x1) = x_range(panel);
     let mut chart = ChartBuilder::on(area)
         .caption(&panel.title, ("sans-serif", 20))
         .margin(12)
@@ -184,12 +223,13 @@ where
         .x_desc(panel.x_label.as_str())
         .y_desc(panel.y_label.as_str())
         .label_style(("sans-serif", 14))
+        .x_label_formatter(&|v| tick(*v, x1 - x0))
         .axis_desc_style(("sans-serif", 16))
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(|e| anyhow!("mesh '{}': {e}", panel.title))?;
     for (i, s) in panel.series.iter().enumerate() {
-        let c = colour(i);
+        let c = colour(s.colour.unwrap_or(i));
         let pts: Vec<(f64, f64)> =
             s.x.iter()
                 .zip(&s.y)
@@ -207,11 +247,13 @@ where
             }
         }
         .map_err(|e| anyhow!("series '{}': {e}", s.label))?;
-        anno.label(s.label.as_str()).legend(legend);
+        if !s.label.is_empty() {
+            anno.label(s.label.as_str()).legend(legend);
+        }
     }
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
+        .position(SeriesLabelPosition::UpperRight)
         .label_font(("sans-serif", 14))
         .background_style(WHITE.mix(0.85))
         .border_style(RGBColor(160, 160, 160))
@@ -238,9 +280,11 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> Resul
     Ok(())
 }
 
-/// The pixel size of a figure: 620 x 460 per panel.
+/// The pixel size of a figure: its panel size (620 x 460 by default) times the grid, plus
+/// the title.
 fn size(fig: &Figure) -> (u32, u32) {
-    (620 * fig.cols as u32, 460 * fig.rows as u32 + 40)
+    let (w, h) = fig.panel_size.unwrap_or((620, 460));
+    (w * fig.cols as u32, h * fig.rows as u32 + 40)
 }
 
 /// Writes `<dir>/<name>.png` and `<dir>/<name>.svg`.
@@ -294,6 +338,7 @@ mod tests {
                 )
                 .log_y(),
             ],
+            panel_size: None,
         };
         write(&fig, &dir).expect("plots");
         let png = std::fs::read(dir.join("test.png")).expect("png");

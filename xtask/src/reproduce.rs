@@ -283,6 +283,12 @@ struct StaticStudy {
     explicit_fig1: Vec<StaticTrace>,
     /// The three-step analysis (Eqs. 22-26) of run 0.
     three_step: Value,
+    /// `[run][sensor]` re-initialised, P0 = 0.01, landmark (1, 1, 0), the same (Sensor1)
+    /// noise values for every sensor.
+    reinit_same_noise: Vec<Vec<StaticTrace>>,
+    /// Per run, the difference of the angular noise of observations 2 and 1 (rad): what moves
+    /// the feature at step 2.
+    angle_noise_step2: Vec<f64>,
 }
 
 impl StaticStudy {
@@ -298,6 +304,8 @@ impl StaticStudy {
             reinit: Vec::new(),
             explicit_fig1: Vec::new(),
             three_step: Value::Null,
+            reinit_same_noise: Vec::new(),
+            angle_noise_step2: Vec::new(),
         };
         for r in 0..sizes.runs {
             let noise = NormalisedNoise::draw(sizes.seed, r as u64, sizes.static_steps);
@@ -353,6 +361,23 @@ impl StaticStudy {
             }
             s.reinit.push(per_p0);
             s.explicit_fig1.push(static_trace(&base, &noise, MeasurementForm::Explicit)?);
+            s.reinit_same_noise.push(
+                Sensor::ALL
+                    .iter()
+                    .map(|sen| {
+                        let cfg = StaticConfig {
+                            r: sen.variance(),
+                            noise_r: Some(Sensor::Sensor1.variance()),
+                            reinit_every: Some(REINIT_EVERY),
+                            ..base
+                        };
+                        static_trace(&cfg, &noise, form)
+                    })
+                    .collect::<Result<_>>()?,
+            );
+            let sigma = base.r.sqrt();
+            s.angle_noise_step2
+                .push(sigma * (noise.observations[1][0][2] - noise.observations[0][0][2]));
         }
         s.three_step =
             three_step(&base, &NormalisedNoise::draw(sizes.seed, 0, sizes.static_steps))?;
@@ -395,6 +420,7 @@ impl StaticStudy {
             rows: 1,
             cols: 2,
             panels: self.angle_cov_panels(&self.by_p0[0], &labels, "").into(),
+            panel_size: None,
         }
     }
 
@@ -444,18 +470,21 @@ impl StaticStudy {
             .iter()
             .map(|s| format!("{} (R = {:.0e})", s.name(), s.variance()))
             .collect();
-        let mut panels: Vec<Panel> = self.angle_cov_panels(&self.by_sensor[0], &labels, "").into();
+        let mut panels: Vec<Panel> =
+            self.angle_cov_panels(&self.by_sensor[0], &labels, ", noise drawn with each R").into();
         panels.extend(self.angle_cov_panels(
             &self.by_sensor_same_noise[0],
             &labels,
-            ", same noise values for all R",
+            ", the same (Sensor1) noise for all",
         ));
         Figure {
             name: "fig2".into(),
-            title: "Fig. 2: static robot, sensor accuracy (P0 = 0.01, landmark (1,1,0), run 0); top: noise drawn with each R, bottom: noise drawn with Sensor1's R".into(),
+            title: "Fig. 2: static robot, sensor accuracy (P0 = 0.01, landmark (1,1,0), run 0)"
+                .into(),
             rows: 2,
             cols: 2,
             panels,
+            panel_size: None,
         }
     }
 
@@ -478,6 +507,7 @@ impl StaticStudy {
             rows: 1,
             cols: 2,
             panels: self.angle_cov_panels(&self.by_landmark[0], &labels, "").into(),
+            panel_size: None,
         }
     }
 
@@ -549,6 +579,38 @@ impl StaticStudy {
         self.reinit_spread(&|c| c / 3)
     }
 
+    /// The spread across sensors of the re-initialised sequences fed the same noise values.
+    fn spread_sensors_same_noise(&self) -> Result<f64> {
+        let mut worst: f64 = 0.0;
+        for run in &self.reinit_same_noise {
+            let seqs: Vec<&[f64]> = run.iter().map(|t| t.var.as_slice()).collect();
+            worst = worst.max(max_relative_spread(&seqs)?);
+        }
+        Ok(worst)
+    }
+
+    /// The drop of the heading variance at the third observation (the first inconsistent
+    /// update) per landmark, with the angular noise difference that moved the feature.
+    fn step3_by_landmark(&self) -> Value {
+        let rows: Vec<Value> = self
+            .by_landmark
+            .iter()
+            .zip(&self.angle_noise_step2)
+            .enumerate()
+            .map(|(r, (run, dtheta))| {
+                let drops: Vec<f64> =
+                    run.iter().map(|t| FIG_P0 - t.var[3.min(t.var.len() - 1)]).collect();
+                json!({ "run": r, "angle_noise_difference": dtheta, "drop_at_step3": drops })
+            })
+            .collect();
+        let mean_drop: Vec<f64> = (0..3)
+            .map(|l| {
+                mean(&self.by_landmark.iter().map(|run| FIG_P0 - run[l].var[3]).collect::<Vec<_>>())
+            })
+            .collect();
+        json!({ "landmarks": ["(1,1,0)", "(2,2,0)", "(3,3,0)"], "mean_drop_at_step3": mean_drop, "runs": rows })
+    }
+
     /// The same spread without re-initialisation, across sensors and landmarks, for
     /// comparison (Figs. 2-3 against Fig. 4).
     fn plain_spread(&self) -> Result<f64> {
@@ -566,14 +628,16 @@ impl StaticStudy {
         let p0_index = StaticConfig::P0S.len() - 1;
         let mut series = Vec::new();
         let mut i = 0;
-        for sen in Sensor::ALL {
-            for lm in StaticConfig::landmarks() {
+        for s in 0..Sensor::ALL.len() {
+            for (l, lm) in StaticConfig::landmarks().iter().enumerate() {
                 let t = &self.reinit[0][p0_index][i];
-                series.push(Series::line(
-                    format!("Actual, {}, z = [{} {} 0]", sen.name(), lm.x, lm.y),
-                    x.clone(),
-                    t.var.clone(),
-                ));
+                // One colour and one legend entry per landmark: the three sensors overlap.
+                let label = if s == 0 {
+                    format!("Actual, z = [{} {} 0], Sensor1-3", lm.x, lm.y)
+                } else {
+                    String::new()
+                };
+                series.push(Series::line(label, x.clone(), t.var.clone()).colour(l));
                 i += 1;
             }
         }
@@ -583,25 +647,28 @@ impl StaticStudy {
             .collect();
         series.push(
             Series::line(
-                format!("P0 / (1 + c k P0), c = {c:.3} per update (fit, Sensor1, z = [1 1 0])"),
+                format!("P0 / (1 + c k P0), c = {c:.3} per update (fit to z = [1 1 0])"),
                 x.clone(),
                 law,
             )
-            .styled(Style::Dashed),
+            .styled(Style::Dashed)
+            .colour(6),
         );
         let paper: Vec<f64> = (0..n).map(|k| 3.0 / (k as f64 + 3.0 / FIG_P0)).collect();
         series.push(
             Series::line("paper's Eq. 27 read as 3 / (k + 3 / P0), k = time step", x, paper)
-                .styled(Style::Dashed),
+                .styled(Style::Dashed)
+                .colour(7),
         );
         Figure {
             name: "fig4".into(),
-            title: "Fig. 4: re-initialisation every 3 observations: hyperbolic covariance decrease (P0 = 0.01, run 0, 3 sensors x 3 landmarks)".into(),
+            title: "Fig. 4: re-initialisation every 3 observations (P0 = 0.01, run 0)".into(),
             rows: 1,
             cols: 1,
+            panel_size: Some((1000, 600)),
             panels: vec![
                 Panel::new("Robot angular covariance", "Time step", "Covariance (rad²)", series)
-                    .y_range(0.0, 0.0105),
+                    .y_range(0.0, 0.0145),
             ],
         }
     }
@@ -646,6 +713,8 @@ impl StaticStudy {
             "max_rel_spread_across_sensors": self.spread_sensors()?,
             "max_rel_spread_across_landmarks": self.spread_landmarks()?,
             "max_rel_spread_without_reinit": self.plain_spread()?,
+            "max_rel_spread_across_sensors_same_noise_values": self.spread_sensors_same_noise()?,
+            "step3_drop_by_landmark": self.step3_by_landmark(),
             "runs": self.sizes.runs,
         }))
     }
@@ -698,9 +767,11 @@ impl StaticStudy {
                     "max_rel_spread_across_sensors": self.spread_sensors()?,
                     "max_rel_spread_across_landmarks": self.spread_landmarks()?,
                     "max_rel_spread_without_reinit": self.plain_spread()?,
+                    "max_rel_spread_across_sensors_same_noise_values": self.spread_sensors_same_noise()?,
                 }),
             ),
             ("three_step".into(), self.three_step.clone()),
+            ("step3_drop_by_landmark".into(), self.step3_by_landmark()),
         ])
     }
 }
@@ -712,35 +783,40 @@ fn three_step(base: &StaticConfig, noise: &NormalisedNoise) -> Result<Value> {
     let mut ekf = GlobalEkf::new(EkfConfig::paper(), &run.initial())?;
     let mut rows = Vec::new();
     let mut prev_var = base.p0;
-    let mut prev_feature: Option<Pose2> = None;
+    let mut prev_cross: Option<nalgebra::Matrix3<f64>> = None;
     for (k, s) in run.steps.iter().take(3).enumerate() {
+        // Eq. 20: the heading row of the gain this update is about to use.
+        let gain = match ekf.features().first() {
+            Some(f) => Some(ekf.robot_gain(&s.observations[0], f.id)?.row(2).norm()),
+            None => None,
+        };
         ekf.update(&s.observations, &KnownCorrespondences)?;
         let c = additive_joint(&ekf)?;
         let f = ekf.features()[0].world_from_feature;
         let (p_tr, p_tr_xf, p_tr_yf, p_tr_tf) = (c[(2, 2)], c[(2, 3)], c[(2, 4)], c[(2, 5)]);
-        // Eq. 23 holds at the feature estimate of the initialisation; Eq. 26 says it fails
-        // at the updated estimate.
-        let f1 = prev_feature.unwrap_or(f);
+        let p = ekf.covariance();
+        let (_, off, _) = ekf.layout()[0];
+        let cross = nalgebra::Matrix3::from_fn(|i, j| p[(i, off + j)]);
         rows.push(json!({
             "observation": k + 1,
             "heading": ekf.robot().mean.theta,
             "P_thetaR": p_tr,
             "P_thetaR_change": p_tr - prev_var,
-            "P_thetaR_thetaF_minus_P_thetaR": p_tr_tf - p_tr,
-            "eq23_x_residual_at_init_estimate": p_tr_xf + f1.y * p_tr_tf,
-            "eq23_y_residual_at_init_estimate": p_tr_yf - f1.x * p_tr_tf,
-            "eq23_x_residual_at_current_estimate": p_tr_xf + f.y * p_tr_tf,
-            "eq23_y_residual_at_current_estimate": p_tr_yf - f.x * p_tr_tf,
+            "heading_gain_row_norm_before_update": gain,
+            "robot_feature_cross_cov_change": prev_cross.map(|pc| (cross - pc).amax()),
+            // Eq. 23, in the paper's additive coordinates at the current estimate.
+            "eq23_P_thetaR_thetaF_minus_P_thetaR": p_tr_tf - p_tr,
+            "eq23_x_residual": p_tr_xf + f.y * p_tr_tf,
+            "eq23_y_residual": p_tr_yf - f.x * p_tr_tf,
             "feature_estimate": [f.x, f.y, f.theta],
         }));
         prev_var = p_tr;
-        if prev_feature.is_none() {
-            prev_feature = Some(f);
-        }
+        prev_cross = Some(cross);
     }
-    Ok(
-        json!({ "setting": "P0 = 0.01, Sensor1, landmark (1,1,0), run 0, implicit form", "steps": rows }),
-    )
+    Ok(json!({
+        "setting": "P0 = 0.01, Sensor1, landmark (1,1,0), run 0, implicit form",
+        "steps": rows,
+    }))
 }
 
 /// The joint covariance of robot and (the first) feature in additive world coordinates,
@@ -852,39 +928,29 @@ impl MovingStudy {
         let n = self.sizes.moving_steps + 1;
         let steps = steps_axis(n);
         let run0 = |e: usize| &self.traces[0][e][0].robot;
-        let mut traj = vec![Series::line(
-            "Actual",
-            self.truth.iter().map(|p| p.x).collect(),
-            self.truth.iter().map(|p| p.y).collect(),
-        )];
-        let mut angle = vec![Series::line(
-            "Actual",
-            self.truth.iter().map(|p| p.x).collect(),
-            self.truth.iter().map(|p| p.theta).collect(),
-        )];
+        let tx: Vec<f64> = self.truth.iter().map(|p| p.x).collect();
+        let ty: Vec<f64> = self.truth.iter().map(|p| p.y).collect();
+        let tt: Vec<f64> = self.truth.iter().map(|p| p.theta).collect();
+        let mut traj = vec![Series::line("Actual", tx.clone(), ty).colour(6)];
+        let mut angle = vec![Series::line("Actual", tx, tt).colour(6)];
         let (mut cx, mut cy, mut ca, mut ca_mean) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for (e, label) in labels.iter().enumerate() {
             let r = run0(e);
-            traj.push(Series::line(
-                *label,
-                r.iter().map(|g| g.mean.x).collect(),
-                r.iter().map(|g| g.mean.y).collect(),
-            ));
-            angle.push(Series::line(
-                *label,
-                r.iter().map(|g| g.mean.x).collect(),
-                r.iter().map(|g| g.mean.theta).collect(),
-            ));
-            cx.push(Series::line(*label, steps.clone(), r.iter().map(|g| g.cov[(0, 0)]).collect()));
-            cy.push(Series::line(*label, steps.clone(), r.iter().map(|g| g.cov[(1, 1)]).collect()));
-            ca.push(Series::line(*label, steps.clone(), r.iter().map(|g| g.cov[(2, 2)]).collect()));
-            ca_mean.push(Series::line(*label, steps.clone(), self.mean_cov(form, e, 2)));
+            let xs: Vec<f64> = r.iter().map(|g| g.mean.x).collect();
+            let col =
+                |f: &dyn Fn(&Gaussian<Pose2>) -> f64| -> Vec<f64> { r.iter().map(f).collect() };
+            traj.push(Series::line(*label, xs.clone(), col(&|g| g.mean.y)).colour(e));
+            angle.push(Series::line(*label, xs, col(&|g| g.mean.theta)).colour(e));
+            cx.push(Series::line(*label, steps.clone(), col(&|g| g.cov[(0, 0)])).colour(e));
+            cy.push(Series::line(*label, steps.clone(), col(&|g| g.cov[(1, 1)])).colour(e));
+            ca.push(Series::line(*label, steps.clone(), col(&|g| g.cov[(2, 2)])).colour(e));
+            ca_mean.push(Series::line(*label, steps.clone(), self.mean_cov(form, e, 2)).colour(e));
         }
         Figure {
             name: "fig6".into(),
             title: format!(
-                "Fig. 6: continuous exploration, 0.1 m/step, features at (i, 1, 0), Sensor2 (run 0; bottom left: mean over {} runs)",
+                "Fig. 6: continuous exploration (run 0; bottom left: mean over {} runs)",
                 self.sizes.runs
             ),
             rows: 3,
@@ -902,6 +968,7 @@ impl MovingStudy {
                 ),
                 Panel::new("Robot angular covariance", "Time step", "CovAng (rad²)", ca),
             ],
+            panel_size: None,
         }
     }
 
@@ -936,21 +1003,21 @@ impl MovingStudy {
         let mut med = Vec::new();
         let mut band = None;
         for (e, label) in labels.iter().enumerate() {
-            single.push(Series::line(
-                *label,
-                steps.clone(),
-                self.traces[form_index(form)][e][0].nees.clone(),
-            ));
+            let run0 = self.traces[form_index(form)][e][0].nees.clone();
+            single.push(Series::line(*label, steps.clone(), run0).colour(e));
             let mc = self.nees(form, e)?;
             band = Some(mc.median_band);
-            med.push(Series::line(*label, steps.clone(), mc.median));
+            med.push(Series::line(*label, steps.clone(), mc.median).colour(e));
         }
         single.push(
             Series::line("χ²(3, 0.95) = 7.81 (Eq. 30)", steps.clone(), flat(bound))
-                .styled(Style::Dashed),
+                .styled(Style::Dashed)
+                .colour(6),
         );
         med.push(
-            Series::line("χ²(3, 0.95) = 7.81", steps.clone(), flat(bound)).styled(Style::Dashed),
+            Series::line("χ²(3, 0.95) = 7.81", steps.clone(), flat(bound))
+                .styled(Style::Dashed)
+                .colour(6),
         );
         if let Some(b) = band {
             med.push(
@@ -959,9 +1026,12 @@ impl MovingStudy {
                     steps.clone(),
                     flat(b.upper),
                 )
-                .styled(Style::Dashed),
+                .styled(Style::Dashed)
+                .colour(7),
             );
-            med.push(Series::line("", steps.clone(), flat(b.lower)).styled(Style::Dashed));
+            med.push(
+                Series::line("", steps.clone(), flat(b.lower)).styled(Style::Dashed).colour(7),
+            );
         }
         let (name, which) = match form {
             MeasurementForm::Implicit => ("fig7", "implicit measurement equation"),
@@ -982,6 +1052,7 @@ impl MovingStudy {
                 )
                 .log_y(),
             ],
+            panel_size: None,
         })
     }
 
@@ -1083,6 +1154,8 @@ mod tests {
         // The three-step analysis: unchanged at step 2, decreased at step 3.
         let steps = summary["three_step"]["steps"].as_array().expect("rows");
         assert!(steps[1]["P_thetaR_change"].as_f64().expect("num").abs() < 1e-15);
+        assert!(steps[1]["heading_gain_row_norm_before_update"].as_f64().expect("num") < 1e-12);
+        assert!(steps[2]["heading_gain_row_norm_before_update"].as_f64().expect("num") > 1e-4);
         assert!(steps[2]["P_thetaR_change"].as_f64().expect("num") < -1e-7);
         // The figures carry every series and render.
         let fig = st.fig4();

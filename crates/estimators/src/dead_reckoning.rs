@@ -5,12 +5,13 @@ use segslam_association::Associator;
 use segslam_geometry::{Gaussian, Observation, Pose2};
 
 use crate::estimator::{
-    additive_to_perturbation, check_increment, check_psd, perturbation_to_additive, symmetrize3,
+    additive_to_perturbation, check_increment, check_observation, check_psd,
+    perturbation_to_additive, symmetrize3,
 };
 use crate::{Estimator, EstimatorError, FeatureId, MapFeature, UpdateReport};
 
-/// Odometry integration with first-order covariance propagation; observations are ignored
-/// and the map stays empty.
+/// Odometry integration with first-order covariance propagation; observations are checked,
+/// then ignored, and the map stays empty.
 ///
 /// Same propagation as the EKFs' prediction (SPMap perturbations, paper Eqs. 5-6):
 /// `x̂ ← x̂ ⊕ û`, `P ← J_û P J_ûᵀ + J2⊕{⊖û, 0} Q J2⊕ᵀ`.
@@ -60,6 +61,10 @@ impl Estimator for DeadReckoning {
         observations: &[Observation],
         _associator: &dyn Associator,
     ) -> Result<UpdateReport, EstimatorError> {
+        // Ignored, but still checked: bad input is an error for every estimator.
+        for obs in observations {
+            check_observation(obs)?;
+        }
         Ok(UpdateReport { ignored: (0..observations.len()).collect(), ..UpdateReport::default() })
     }
 

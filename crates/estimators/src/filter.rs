@@ -512,6 +512,38 @@ impl SpMapFilter {
         Ok(report)
     }
 
+    /// The robot rows of the Kalman gain for pairing `obs` with element `e`,
+    /// `W_R = (P_RR H_Rᵀ + P_RF H_Fᵀ) S⁻¹` (padded `3 x dim`): the quantity whose heading row
+    /// must vanish for a static robot to stay consistent (paper Eq. 20).
+    pub(crate) fn robot_gain(
+        &self,
+        obs: &Observation,
+        e: usize,
+    ) -> Result<Matrix3<f64>, EstimatorError> {
+        check_observation(obs)?;
+        let l = self.linearize(obs, e)?;
+        let s = self.innovation_covariance(&l, e);
+        let el = &self.elements[e];
+        let c = self.block(0, 3, 0, 3) * l.wrt_robot.transpose()
+            + self.block(0, 3, el.offset, el.kind.dof()) * l.wrt_feature.transpose();
+        let d = l.dim;
+        let sd = nalgebra::DMatrix::from_fn(d, d, |i, j| s[(i, j)]);
+        let chol = sd.cholesky().ok_or_else(|| EstimatorError::NotPositiveDefinite {
+            what: "innovation covariance S",
+            why: "Cholesky failed".into(),
+        })?;
+        // W_Rᵀ = S⁻¹ C_Rᵀ.
+        let ct = nalgebra::DMatrix::from_fn(d, 3, |i, j| c[(j, i)]);
+        let wt = chol.solve(&ct);
+        let mut w = Matrix3::zeros();
+        for i in 0..3 {
+            for j in 0..d {
+                w[(i, j)] = wt[(j, i)];
+            }
+        }
+        Ok(w)
+    }
+
     /// The full covariance (for inspection and tests).
     pub(crate) fn covariance(&self) -> MatRef<'_, f64> {
         self.p.as_ref()

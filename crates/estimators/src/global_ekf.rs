@@ -47,6 +47,27 @@ impl GlobalEkf {
         self.filter.elements.iter().map(|e| (e.id, e.offset, e.kind)).collect()
     }
 
+    /// The robot rows of the Kalman gain that pairing `observation` with feature `id` would
+    /// use, `W_R = (P_RR H_Rᵀ + P_RF H_Fᵀ) S⁻¹` (padded `3 x dim h`). For a static robot, a
+    /// non-zero heading row (row 2) is a spurious correction: the paper's Eq. 20 condition.
+    ///
+    /// # Errors
+    /// [`EstimatorError::UnknownFeature`], a bad observation, an unsupported pairing, or an
+    /// innovation covariance that is not positive definite.
+    pub fn robot_gain(
+        &self,
+        observation: &Observation,
+        id: FeatureId,
+    ) -> Result<Matrix3<f64>, EstimatorError> {
+        let e = self
+            .filter
+            .elements
+            .iter()
+            .position(|e| e.id == id)
+            .ok_or(EstimatorError::UnknownFeature(id))?;
+        self.filter.robot_gain(observation, e)
+    }
+
     /// The robot's perturbation covariance (robot frame), the block `P_RR`.
     #[must_use]
     pub fn robot_perturbation_covariance(&self) -> Matrix3<f64> {
