@@ -1,5 +1,5 @@
 //! Reusable plotting helpers: a [`Figure`] of line-chart panels, written as PNG and SVG with
-//! plotters. The font (DejaVu Sans, `xtask/assets/`) is embedded with `include_bytes!` and
+//! plotters. The font (`DejaVu Sans`, `xtask/assets/`) is embedded with `include_bytes!` and
 //! registered once, so no system font library is needed (see `../shared/STACK.md`).
 //!
 //! A [`Figure`] is plain data (serde): the JSON written beside each plot holds exactly the

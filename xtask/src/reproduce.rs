@@ -58,7 +58,7 @@ pub(crate) struct ReproduceArgs {
     /// Monte Carlo runs (each run draws its own normalised noise sequence).
     #[arg(long, default_value_t = 20)]
     pub(crate) runs: usize,
-    /// Seed of the noise (ChaCha8; run r uses stream r).
+    /// Seed of the noise (`ChaCha8Rng`; run r uses stream r).
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,
     /// Output directory.

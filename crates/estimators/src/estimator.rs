@@ -81,7 +81,7 @@ pub struct StepInput<'a> {
     /// `Q` of its components; `None` when the robot did not report a motion.
     pub odometry: Option<(&'a Pose2, &'a Matrix3<f64>)>,
     /// Labels ([`MapFeature::label`]) of features to delete before the update, e.g. features
-    /// that left the sensor range for good (the paper's Section 2.3.2, after its ref. [10]).
+    /// that left the sensor range for good (the paper's Section 2.3.2, after its ref. 10).
     /// Labels not in the map are skipped.
     pub forget: &'a [u64],
     /// The features observed at this step (robot frame).

@@ -14,7 +14,7 @@ use crate::{EkfConfig, Estimator, EstimatorError, FeatureId, MapFeature, UpdateR
 /// - update (Eqs. 8-12) with the implicit pairing constraint, or the explicit form
 ///   ([`EkfConfig::measurement`]), all pairings of a scan stacked into one correction;
 /// - new features (Eqs. 13-14) for the unpaired observations;
-/// - feature deletion (marginalisation), as the paper does after its ref. [10].
+/// - feature deletion (marginalisation), as the paper does after its ref. 10.
 ///
 /// Outside the first few updates with angular uncertainty this filter is inconsistent:
 /// that is what the paper's Section 2 shows and what `cargo xtask reproduce` reproduces.

@@ -168,7 +168,7 @@ pub fn median_band(dof: usize, runs: usize, confidence: f64) -> Result<Band, Nee
     check_counts(dof, runs)?;
     check_confidence(confidence)?;
     let n = runs as u64;
-    let (m_lo, m_hi) = if n % 2 == 1 { ((n + 1) / 2, (n + 1) / 2) } else { (n / 2, n / 2 + 1) };
+    let (m_lo, m_hi) = if n % 2 == 1 { (n.div_ceil(2), n.div_ceil(2)) } else { (n / 2, n / 2 + 1) };
     let p_lo = order_statistic_quantile(n, m_lo, 0.5 * (1.0 - confidence));
     let p_hi = order_statistic_quantile(n, m_hi, 0.5 * (1.0 + confidence));
     let chi = ChiSquared::new(dof as f64).map_err(|_| NeesError::OutOfRange {
