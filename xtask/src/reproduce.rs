@@ -468,7 +468,7 @@ impl StaticStudy {
     fn fig2(&self) -> Figure {
         let labels: Vec<String> = Sensor::ALL
             .iter()
-            .map(|s| format!("{} (R = {:.0e})", s.name(), s.variance()))
+            .map(|s| format!("{} (R = {:.1e})", s.name(), s.variance()))
             .collect();
         let mut panels: Vec<Panel> =
             self.angle_cov_panels(&self.by_sensor[0], &labels, ", noise drawn with each R").into();

@@ -117,10 +117,17 @@ impl SpMapFilter {
         m
     }
 
-    fn check_finite(&self, step: &'static str) -> Result<(), EstimatorError> {
+    /// Checks the estimates and the covariance rows `rows` (the ones a step changed; the
+    /// others were finite before it) for non-finite values.
+    fn check_finite(
+        &self,
+        step: &'static str,
+        rows: std::ops::Range<usize>,
+    ) -> Result<(), EstimatorError> {
+        let n = self.dim();
         let ok = self.robot.is_finite()
             && self.elements.iter().all(|e| e.estimate.is_finite())
-            && (0..self.dim()).all(|j| (0..self.dim()).all(|i| self.p[(i, j)].is_finite()));
+            && (0..n).all(|j| rows.clone().all(|i| self.p[(i, j)].is_finite()));
         if ok { Ok(()) } else { Err(EstimatorError::Diverged { step }) }
     }
 
@@ -161,7 +168,8 @@ impl SpMapFilter {
             }
         }
         self.robot = self.robot.compose(u);
-        self.check_finite("predict")
+        // Only the robot rows (and, mirrored, columns) changed.
+        self.check_finite("predict", 0..3)
     }
 
     /// Linearises observation `obs` against element `e`.
@@ -286,6 +294,13 @@ impl SpMapFilter {
         let mut Kt = C.transpose().to_owned();
         solve_lower_triangular_in_place(L, Kt.as_mut(), Par::Seq);
         solve_lower_triangular_in_place(L, h.as_mut(), Par::Seq);
+        // P − K Kᵀ and the correction are finite if K and y are (P was): an O(N m) check,
+        // made before anything changes.
+        let finite = (0..n).all(|j| (0..m).all(|i| Kt[(i, j)].is_finite()))
+            && (0..m).all(|i| h[(i, 0)].is_finite());
+        if !finite {
+            return Err(EstimatorError::Diverged { step: "update" });
+        }
         let nis: f64 = (0..m).map(|i| h[(i, 0)] * h[(i, 0)]).sum();
         // p̂ = −K y.
         let mut dp = Mat::<f64>::zeros(n, 1);
@@ -300,7 +315,7 @@ impl SpMapFilter {
             el.estimate =
                 apply_perturbation(&el.estimate, el.kind, &d[el.offset..el.offset + dof])?;
         }
-        self.check_finite("update")?;
+        self.check_finite("update", 0..0)?;
         Ok((nis, m))
     }
 
@@ -353,7 +368,7 @@ impl SpMapFilter {
             extent: obs.extent,
             anchor: false,
         });
-        self.check_finite("add")?;
+        self.check_finite("add", n..n + d)?;
         Ok(id)
     }
 
@@ -416,7 +431,7 @@ impl SpMapFilter {
         }
         self.symmetrize();
         self.robot = Pose2::IDENTITY;
-        self.check_finite("change of base")
+        self.check_finite("change of base", 0..n)
     }
 
     /// The robot in the world frame (through the old world frame if there is one), additive
