@@ -105,8 +105,9 @@ pub struct StepInput<'a> {
 /// - **Determinism.** Given its configuration and its inputs, an estimator always produces
 ///   the same bytes. It never reads files or draws random numbers.
 /// - **Errors, not panics.** Non-finite or non-positive-definite inputs and numerical
-///   breakdown come back as [`EstimatorError`]; the state is unchanged after an error in
-///   [`predict`](Estimator::predict).
+///   breakdown come back as [`EstimatorError`]; an input rejected by
+///   [`predict`](Estimator::predict) or [`update`](Estimator::update) leaves the state
+///   unchanged.
 ///
 /// Seven methods are required; the rest have defaults built on them.
 pub trait Estimator {

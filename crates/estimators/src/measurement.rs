@@ -98,8 +98,9 @@ pub fn linearize_pairing(
 /// The explicit measurement function `m` of a location in the robot frame, for a pairing
 /// of the given kinds, and its Jacobian `∂m/∂x` (padded `dim x 3`).
 ///
-/// - segment: the supporting line `(ρ, φ)`, `ρ = −x sin φ + y cos φ` the signed distance of
-///   the robot's origin... to the line along its normal `(−sin φ, cos φ)`;
+/// - segment: the supporting line `(ρ, φ)` in the robot frame, `ρ = −x sin φ + y cos φ` the
+///   signed distance from the robot's origin to the line, along the line's normal
+///   `(−sin φ, cos φ)`;
 /// - otherwise the rows of `(x, y, θ)` that the pairing fixes ([`pairing_rows`]).
 fn explicit_function(
     x: &Pose2,
