@@ -61,9 +61,9 @@ pub(crate) struct ReproduceArgs {
     /// Seed of the noise (`ChaCha8Rng`; run r uses stream r).
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,
-    /// Output directory.
-    #[arg(long, default_value = "target/segslam/reproduce")]
-    pub(crate) out: PathBuf,
+    /// Output directory [default: `target/segslam/reproduce` in the workspace]
+    #[arg(long)]
+    pub(crate) out: Option<PathBuf>,
 }
 
 /// Sizes of the experiments (the paper's by default; tests use smaller ones).
@@ -96,8 +96,11 @@ pub(crate) fn run(args: &ReproduceArgs) -> Result<()> {
     }
     let start = Instant::now();
     let sizes = Sizes::paper(args.runs, args.seed);
-    let out = &args.out;
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    // The default is in the workspace's target directory, wherever the task runs from.
+    let default = || Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/segslam/reproduce");
+    let out = args.out.clone().unwrap_or_else(default);
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let out = &out.canonicalize().unwrap_or(out);
     let want = |w: Which| args.figure == w || args.figure == Which::All;
     let mut summary = serde_json::Map::new();
     summary.insert("seed".into(), json!(args.seed));
@@ -1185,7 +1188,7 @@ mod tests {
     fn reproduce_writes_every_output_deterministically() {
         let dir =
             std::env::temp_dir().join(format!("segslam-reproduce-test-{}", std::process::id()));
-        let args = ReproduceArgs { figure: Which::Fig4, runs: 2, seed: 3, out: dir.clone() };
+        let args = ReproduceArgs { figure: Which::Fig4, runs: 2, seed: 3, out: Some(dir.clone()) };
         // Full-size static study (500 steps) with 2 runs is quick even in the test profile.
         run(&args).expect("reproduces");
         let first = std::fs::read(dir.join("fig4.json")).expect("json");
