@@ -159,3 +159,88 @@ fn world_covariance_of_a_feature() {
     assert!((w[(2, 2)] - 1e-4).abs() < 1e-15 && (w[(0, 2)] + 1e-5).abs() < 1e-15);
     assert_eq!(w, w.transpose());
 }
+
+/// An associator that pairs by known correspondence and records what the model told it.
+struct Spy {
+    seen: std::cell::RefCell<Vec<(Vec<segslam_association::Innovation>, Vec<Matrix3<f64>>)>>,
+}
+
+impl segslam_association::Associator for Spy {
+    fn name(&self) -> &'static str {
+        "spy"
+    }
+    fn associate(
+        &self,
+        model: &dyn segslam_association::CompatibilityModel,
+    ) -> Result<segslam_association::Hypothesis, segslam_association::AssociationError> {
+        let hyp = segslam_association::KnownCorrespondences.associate(model)?;
+        let pairs: Vec<_> = hyp.pairs().collect();
+        let innovations = pairs
+            .iter()
+            .map(|p| model.innovation(p.observation, p.feature).expect("pairs"))
+            .collect();
+        let mut crosses = Vec::new();
+        for a in &pairs {
+            for b in &pairs {
+                if a.observation != b.observation {
+                    crosses.push(model.cross_covariance(*a, *b));
+                }
+            }
+        }
+        self.seen.borrow_mut().push((innovations, crosses));
+        Ok(hyp)
+    }
+}
+
+#[test]
+fn the_compatibility_view_agrees_with_the_update() {
+    for form in [MeasurementForm::Implicit, MeasurementForm::Explicit] {
+        let cfg = EkfConfig { measurement: form, ..EkfConfig::paper() };
+        let mut ekf = GlobalEkf::new(cfg, &start()).expect("ekf");
+        let r = Matrix3::identity() * 1e-3;
+        let corner = |p: Pose2, id| Observation::oriented_point(&p, &r).expect("valid").with_id(id);
+        ekf.update(
+            &[corner(Pose2::new(2.0, 1.0, 0.3), 1), wall(Pose2::new(0.0, 1.5, 0.0), 2)],
+            &KnownCorrespondences,
+        )
+        .expect("adds");
+        ekf.predict(&Pose2::new(0.4, 0.0, 0.05), &(Matrix3::identity() * 1e-4)).expect("predict");
+        let spy = Spy { seen: std::cell::RefCell::new(Vec::new()) };
+        let obs = [corner(Pose2::new(1.62, 1.05, 0.24), 1), wall(Pose2::new(0.0, 1.47, -0.04), 2)];
+        let report = ekf.update(&obs, &spy).expect("pairs");
+        let seen = spy.seen.borrow();
+        let (inn, crosses) = &seen[0];
+        assert_eq!(inn.len(), 2);
+        assert_eq!(crosses.len(), 2);
+        // The cross covariance is E[h_a h_bᵀ]: the two orders are transposes.
+        let (d0, d1) = (inn[0].dim, inn[1].dim);
+        for i in 0..d0 {
+            for j in 0..d1 {
+                assert!((crosses[0][(i, j)] - crosses[1][(j, i)]).abs() < 1e-15);
+            }
+        }
+        // The joint NIS built from the view equals the stacked update's.
+        let n = d0 + d1;
+        let mut s = segslam_geometry::nalgebra::DMatrix::zeros(n, n);
+        let mut h = segslam_geometry::nalgebra::DVector::zeros(n);
+        for i in 0..d0 {
+            h[i] = inn[0].h[i];
+            for j in 0..d0 {
+                s[(i, j)] = inn[0].s[(i, j)];
+            }
+            for j in 0..d1 {
+                s[(i, d0 + j)] = crosses[0][(i, j)];
+                s[(d0 + j, i)] = crosses[0][(i, j)];
+            }
+        }
+        for i in 0..d1 {
+            h[d0 + i] = inn[1].h[i];
+            for j in 0..d1 {
+                s[(d0 + i, d0 + j)] = inn[1].s[(i, j)];
+            }
+        }
+        let nis = h.dot(&s.cholesky().expect("pd").solve(&h));
+        assert_eq!(report.nis_dof, n);
+        assert!((nis - report.nis).abs() < 1e-9 * nis, "{form:?}: {nis} vs {}", report.nis);
+    }
+}
