@@ -160,9 +160,12 @@ fn world_covariance_of_a_feature() {
     assert_eq!(w, w.transpose());
 }
 
+/// What the spy saw in one call: the innovations of the pairs, the cross covariances.
+type Seen = (Vec<segslam_association::Innovation>, Vec<Matrix3<f64>>);
+
 /// An associator that pairs by known correspondence and records what the model told it.
 struct Spy {
-    seen: std::cell::RefCell<Vec<(Vec<segslam_association::Innovation>, Vec<Matrix3<f64>>)>>,
+    seen: std::cell::RefCell<Vec<Seen>>,
 }
 
 impl segslam_association::Associator for Spy {
