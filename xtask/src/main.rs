@@ -7,6 +7,8 @@
 //! `cargo xtask` with no arguments lists the tasks and says which are built.
 
 mod eval;
+mod plot;
+mod reproduce;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -28,7 +30,7 @@ enum Task {
     /// Run SLAM on a dataset, a log file or a simulated world.
     Run,
     /// Reproduce the paper's Section 2 figures (inconsistency study).
-    Reproduce,
+    Reproduce(reproduce::ReproduceArgs),
     /// Simulate a built-in world and write a CARMEN log with ground truth.
     Sim,
     /// Evaluate a trajectory against a relations file (Kümmerle et al. 2009).
@@ -40,7 +42,7 @@ impl Task {
     const ALL: &'static [(&'static str, Option<&'static str>)] = &[
         ("demo", Some("issue 7: segment SLAM end to end")),
         ("run", Some("issue 7: segment SLAM end to end")),
-        ("reproduce", Some("issue 3: reproduce the paper's inconsistency study")),
+        ("reproduce", None),
         ("sim", Some("issue 4: indoor world simulator and segment extraction")),
         ("eval", None),
     ];
@@ -84,7 +86,7 @@ fn main() -> Result<()> {
             Ok(())
         }
         Some(Task::Run) => not_built("run"),
-        Some(Task::Reproduce) => not_built("reproduce"),
+        Some(Task::Reproduce(args)) => reproduce::run(&args),
         Some(Task::Sim) => not_built("sim"),
         Some(Task::Eval(args)) => eval::run(&args),
     }

@@ -9,13 +9,14 @@
 //! - [`ate`]: absolute trajectory error against a reference trajectory, after an optional
 //!   rigid alignment.
 //!
-//! **Not built yet:** NEES per step, median NEES and ANEES over Monte Carlo runs with their
-//! chi-square bounds.
+//! - [`nees`]: the NEES of the paper's Eq. 30 per step, and over Monte Carlo runs the ANEES
+//!   and the median NEES with their chi-square bounds.
 //!
 //! Trajectories are slices of [`StampedPose`]; reading them from files (TUM, relations files)
 //! is `segslam-io`'s job, so that this crate stays free of files.
 
 pub mod ate;
+pub mod nees;
 pub mod relations;
 
 pub use ate::{AteAlignment, AteConfig, AteReport, absolute_trajectory_error};
