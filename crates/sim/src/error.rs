@@ -1,0 +1,68 @@
+//! The crate's error type.
+
+use segslam_geometry::GeometryError;
+
+/// Errors of the simulators. Each says what was wrong, where, and with which value.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SimError {
+    /// A world description that cannot be simulated (degenerate wall, bad obstacle, ...).
+    #[error("world `{world}`: {why}")]
+    InvalidWorld {
+        /// The world's name.
+        world: String,
+        /// What is wrong, naming the element.
+        why: String,
+    },
+    /// A world file that is not valid JSON for the world format.
+    #[error("world JSON: {0}")]
+    Json(String),
+    /// No built-in world has this name.
+    #[error("no built-in world named `{name}`; the built-in worlds are: {choices}")]
+    UnknownWorld {
+        /// The requested name.
+        name: String,
+        /// The valid names, comma separated.
+        choices: String,
+    },
+    /// A configuration value outside its valid range.
+    #[error("{what} = {value} is outside its valid range {range}")]
+    Config {
+        /// Which parameter.
+        what: &'static str,
+        /// The offending value.
+        value: f64,
+        /// The valid range, in words.
+        range: &'static str,
+    },
+    /// A route (list of waypoints) that cannot be followed.
+    #[error("route: {0}")]
+    InvalidRoute(String),
+    /// An error of the geometry crate.
+    #[error(transparent)]
+    Geometry(#[from] GeometryError),
+}
+
+/// Checks that `value` is finite and within `[lo, hi]`.
+pub(crate) fn check_range(
+    what: &'static str,
+    value: f64,
+    lo: f64,
+    hi: f64,
+    range: &'static str,
+) -> Result<(), SimError> {
+    if value.is_finite() && value >= lo && value <= hi {
+        Ok(())
+    } else {
+        Err(SimError::Config { what, value, range })
+    }
+}
+
+/// Checks that `value` is finite and strictly positive.
+pub(crate) fn check_positive(what: &'static str, value: f64) -> Result<(), SimError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(SimError::Config { what, value, range: "(0, ∞)" })
+    }
+}
