@@ -30,8 +30,9 @@ pub struct ExtractionConfig {
     /// Split a piece at its point farthest from the chord when that distance exceeds this
     /// (m) ...
     pub split_distance: f64,
-    /// ... and `split_sigmas` times that point's standard deviation across the chord (so
-    /// that far points with bearing noise are not split at noise peaks).
+    /// ... and `split_sigmas` times the standard deviation of that distance (the point's and
+    /// the chord's endpoints' noise across the chord), so that noise peaks, far points with
+    /// bearing noise included, are not taken for corners.
     pub split_sigmas: f64,
     /// Confidence of the chi-square test of straightness: a piece whose residuals `Σ e²/v`
     /// exceed the `χ²(n − 2)` quantile at this confidence is not a line under the noise
@@ -66,7 +67,7 @@ impl ExtractionConfig {
             split_distance: 0.05,
             split_sigmas: 5.0,
             line_confidence: 0.999,
-            merge_confidence: 0.99,
+            merge_confidence: 0.999,
             min_points: 5,
             min_length: 0.3,
         }

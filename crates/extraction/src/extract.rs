@@ -19,6 +19,9 @@ const FULL_CIRCLE_GAPS: f64 = 1.5;
 const DUPLICATE_TOLERANCE: f64 = 1e-9;
 /// Most points moved across one boundary between two pieces.
 const MAX_BOUNDARY_MOVES: usize = 4;
+/// Pieces with fewer points than this have no meaningful direction: they are merged point by
+/// point.
+const MIN_LINE_POINTS: usize = 3;
 /// Most points cut off each end of a piece.
 const MAX_TRIMMED_PER_END: usize = 2;
 /// Degrees of freedom up to which the straightness quantiles are exact (tabulated); beyond,
@@ -322,6 +325,8 @@ pub struct Extractor {
     noise: BeamNoise,
     merge_threshold_lines: f64,
     merge_threshold_point: f64,
+    /// `χ²(k)` quantiles at `merge_confidence` for `k < MIN_LINE_POINTS`.
+    merge_quantiles: [f64; MIN_LINE_POINTS],
     /// `χ²(1)` quantile at `line_confidence`: the end-point outlier test.
     outlier_threshold: f64,
     /// `χ²(k)` quantiles at `line_confidence` for `k = 0..=EXACT_QUANTILE_DOF`.
@@ -361,6 +366,7 @@ impl Extractor {
                 bearing_var: config.bearing_sigma * config.bearing_sigma,
             },
             merge_threshold_lines: quantile(2.0)?,
+            merge_quantiles: [0.0, quantile(1.0)?, quantile(2.0)?],
             merge_threshold_point: quantile(1.0)?,
             outlier_threshold: line_quantiles[1],
             line_quantiles,
@@ -598,26 +604,38 @@ impl Extractor {
                         far_d = d;
                     }
                 }
-                // Geometric split at the corner farthest from the chord; else, if the
-                // residuals are not those of a line, at the worst-fitting point (which may be
-                // an end: a point of the next wall left by a noisy corner).
+                // A corner: the farthest point is off the chord by more than the split distance
+                // and its noise; cut where two lines fit best.
+                // The noise of a point's distance from the chord includes the chord's own
+                // endpoints' noise, interpolated to the point.
                 let far_sigma = if length > 1e-12 {
                     let normal = Vector2::new(-chord.y, chord.x) / length;
-                    self.noise.across_variance(&w.p[far], w.r[far], &normal).sqrt()
+                    let var = |k: usize| self.noise.across_variance(&w.p[k], w.r[k], &normal);
+                    let l = ((w.p[far] - a).dot(&chord) / (length * length)).clamp(0.0, 1.0);
+                    (var(far) + (1.0 - l).powi(2) * var(s) + l * l * var(e - 1)).sqrt()
                 } else {
                     0.0
                 };
                 let threshold =
                     self.config.split_distance.max(self.config.split_sigmas * far_sigma);
-                let cut = if far_d > threshold {
-                    Some(self.best_cut(w, s, e, far))
-                } else {
-                    self.worst_fitting_point(w, s, e)
-                        .map(|k| if k + 1 == e { e - 1 } else { k + 1 })
-                };
-                if let Some(cut) = cut {
+                if far_d > threshold {
+                    let cut = self.best_cut(w, s, e, far);
                     stack.push((cut, e));
                     stack.push((s, cut));
+                    splits += 1;
+                    continue;
+                }
+                // Not a corner; if the residuals are not those of a line, cut out the
+                // worst-fitting point on its own (an outlier, or the next wall's point left by
+                // a noisy corner): the merge bridges or rejoins it if it fits after all.
+                if let Some(k) = self.worst_fitting_point(w, s, e) {
+                    if k + 1 < e {
+                        stack.push((k + 1, e));
+                    }
+                    stack.push((k, k + 1));
+                    if k > s {
+                        stack.push((s, k));
+                    }
                     splits += 1;
                     continue;
                 }
@@ -647,6 +665,11 @@ impl Extractor {
             }
         }
         best.0
+    }
+
+    /// The `χ²(k)` quantile at the merge confidence, `k < MIN_LINE_POINTS`.
+    fn merge_quantile(&self, k: usize) -> f64 {
+        self.merge_quantiles[k.min(MIN_LINE_POINTS - 1)]
     }
 
     /// The `χ²(k)` quantile at the straightness confidence.
@@ -681,63 +704,78 @@ impl Extractor {
     }
 
     /// The merge statistic of adjacent pieces `a` then `b`, normalised by its chi-square
-    /// threshold (below 1: merge), or `None` when they cannot be compared.
+    /// threshold (below 1: merge), or `None` when they cannot be compared. Two lines are
+    /// compared by their parameters where they meet (2 dof); a piece of fewer than
+    /// [`MIN_LINE_POINTS`] points, whose direction means nothing, by the distances of its
+    /// points from the other's line (1 dof each).
     fn merge_statistic(&self, w: &Work, a: &Piece, b: &Piece) -> Option<f64> {
-        match (a.fit, b.fit) {
-            (Some((fa, pa)), Some((fb, pb))) => {
-                if fa.direction.dot(&fb.direction) <= 0.0 {
-                    return None;
-                }
-                // Compare both lines where they meet, in a frame on A's line.
-                let junction = 0.5 * (w.p[a.e - 1] + w.p[b.s]);
-                let ta = fa.coordinate_of(&junction);
-                let origin = fa.centroid + fa.direction * ta;
-                let tb = fb.coordinate_of(&origin);
-                let d = Vector2::new(-fb.offset_of(&origin), angle_diff(fb.angle(), fa.angle()));
-                let s = slide(&pa, ta) + slide(&pb, tb);
-                mahalanobis2(&d, &s).map(|d2| d2 / self.merge_threshold_lines)
+        let small = |p: &Piece| p.e - p.s < MIN_LINE_POINTS;
+        if small(a) || small(b) {
+            let (few, line) = if small(a) { (a, b) } else { (b, a) };
+            if small(line) {
+                return None;
             }
-            (Some((f, p)), None) | (None, Some((f, p))) => {
-                let single = if a.fit.is_none() { a } else { b };
-                if single.e - single.s != 1 {
-                    return None;
-                }
-                let q = w.p[single.s];
-                let t = f.coordinate_of(&q);
-                let var =
-                    self.noise.across_variance(&q, w.r[single.s], &f.normal) + slide(&p, t)[(0, 0)];
-                let e = f.offset_of(&q);
-                (var > 0.0).then(|| e * e / var / self.merge_threshold_point)
-            }
-            (None, None) => None,
+            let n = few.e - few.s;
+            let sum: f64 = (few.s..few.e).map(|k| self.point_to_line(w, line, k)).sum();
+            let threshold =
+                if n == 1 { self.merge_threshold_point } else { self.merge_quantile(n) };
+            return sum.is_finite().then(|| sum / threshold);
         }
+        let ((fa, pa), (fb, pb)) = (a.fit?, b.fit?);
+        if fa.direction.dot(&fb.direction) <= 0.0 {
+            return None;
+        }
+        // Compare both lines where they meet, in a frame on A's line.
+        let junction = 0.5 * (w.p[a.e - 1] + w.p[b.s]);
+        let ta = fa.coordinate_of(&junction);
+        let origin = fa.centroid + fa.direction * ta;
+        let tb = fb.coordinate_of(&origin);
+        let d = Vector2::new(-fb.offset_of(&origin), angle_diff(fb.angle(), fa.angle()));
+        let s = slide(&pa, ta) + slide(&pb, tb);
+        mahalanobis2(&d, &s).map(|d2| d2 / self.merge_threshold_lines)
     }
 
-    /// Greedy merge of adjacent pieces, the most compatible pair first. Returns the number of
-    /// merges.
+    /// Whether the merge may bridge `middle` to join `a` and `b`: `middle` is too small to be
+    /// a segment (an outlier or two, which the straightness split cuts out), its points lie
+    /// within `split_distance` of `a`'s line (so it is not a bump on the wall), and `a` and
+    /// `b` are lines.
+    fn can_bridge(&self, w: &Work, a: &Piece, middle: &Piece, b: &Piece) -> bool {
+        let Some((fa, _)) = a.fit else { return false };
+        middle.e - middle.s < self.config.min_points
+            && a.e - a.s >= MIN_LINE_POINTS
+            && b.e - b.s >= MIN_LINE_POINTS
+            && (middle.s..middle.e)
+                .all(|k| fa.offset_of(&w.p[k]).abs() <= self.config.split_distance)
+    }
+
+    /// Greedy merge of adjacent pieces, the most compatible first. Also bridges a piece too
+    /// small to be a segment when the lines on both sides of it pass the 2-dof test
+    /// ([`Extractor::can_bridge`]): a wall is not broken by one bad reading. Returns the
+    /// number of merges.
     fn merge(&self, w: &Work, pieces: &mut Vec<Piece>) -> usize {
         let mut merges = 0;
-        let mut stats: Vec<Option<f64>> =
-            pieces.windows(2).map(|p| self.merge_statistic(w, &p[0], &p[1])).collect();
         loop {
-            let best = stats
-                .iter()
-                .enumerate()
-                .filter_map(|(i, s)| s.map(|s| (i, s)))
-                .min_by(|a, b| a.1.total_cmp(&b.1));
-            let Some((i, s)) = best else { break };
-            if s >= 1.0 {
-                break;
+            // (first piece, pieces merged, normalised statistic)
+            let mut best: Option<(usize, usize, f64)> = None;
+            let mut consider = |i: usize, span: usize, stat: Option<f64>| {
+                if let Some(s) = stat
+                    && s < 1.0
+                    && best.is_none_or(|b| s < b.2)
+                {
+                    best = Some((i, span, s));
+                }
+            };
+            for i in 0..pieces.len().saturating_sub(1) {
+                consider(i, 2, self.merge_statistic(w, &pieces[i], &pieces[i + 1]));
+                if i + 2 < pieces.len()
+                    && self.can_bridge(w, &pieces[i], &pieces[i + 1], &pieces[i + 2])
+                {
+                    consider(i, 3, self.merge_statistic(w, &pieces[i], &pieces[i + 2]));
+                }
             }
-            pieces[i] = self.piece(w, pieces[i].s, pieces[i + 1].e);
-            pieces.remove(i + 1);
-            stats.remove(i);
-            if i < stats.len() {
-                stats[i] = self.merge_statistic(w, &pieces[i], &pieces[i + 1]);
-            }
-            if i > 0 {
-                stats[i - 1] = self.merge_statistic(w, &pieces[i - 1], &pieces[i]);
-            }
+            let Some((i, span, _)) = best else { break };
+            pieces[i] = self.piece(w, pieces[i].s, pieces[i + span - 1].e);
+            pieces.drain(i + 1..i + span);
             merges += 1;
         }
         merges
