@@ -990,17 +990,22 @@ impl Extractor {
         }
         let fit = w.fit(s, e).ok_or(PieceRejection::Degenerate)?;
         let stats = fit_statistics(&fit, &w.p[s..e], &w.r[s..e], &self.noise);
-        // Remove the second-order angle bias of TLS under range noise (see `fit`). The
-        // covariance and extent move by O(bias), far below their own precision.
+        // Remove the second-order angle bias of TLS under range noise (see `fit`); the
+        // covariance moves by O(bias), far below its own precision. The endpoints are the
+        // projections of the extreme points on the final line.
         let fit = fit.rotated(-stats.angle_bias);
-        let length = stats.t_max - stats.t_min;
+        let (t_min, t_max) = w.p[s..e]
+            .iter()
+            .map(|q| fit.coordinate_of(q))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), t| (a.min(t), b.max(t)));
+        let length = t_max - t_min;
         if !length.is_finite() {
             return Err(PieceRejection::Degenerate);
         }
         if length < self.config.min_length {
             return Err(PieceRejection::TooShort);
         }
-        let t_mid = 0.5 * (stats.t_min + stats.t_max);
+        let t_mid = 0.5 * (t_min + t_max);
         let j = FeatureKind::Segment
             .self_binding(&Pose2::new(t_mid, 0.0, 0.0))
             .map_err(|_| PieceRejection::Degenerate)?;
@@ -1010,7 +1015,7 @@ impl Extractor {
         let origin = fit.centroid + fit.direction * t_mid;
         let sensor_from_segment = Pose2::new(origin.x, origin.y, fit.angle());
         let robot_from_segment = scan.robot_from_sensor.compose(&sensor_from_segment);
-        let segment = Segment::new(robot_from_segment, stats.t_min - t_mid, stats.t_max - t_mid)
+        let segment = Segment::new(robot_from_segment, t_min - t_mid, t_max - t_mid)
             .map_err(|_| PieceRejection::Degenerate)?;
         let observation =
             Observation::segment(&segment, &cov).map_err(|_| PieceRejection::Degenerate)?;

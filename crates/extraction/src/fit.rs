@@ -172,14 +172,11 @@ impl LineFit {
 }
 
 /// What one pass over a piece's points gives: the covariance at the centroid frame, the
-/// extent along the line and the residual.
+/// angle bias and the residuals.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct FitStatistics {
     /// Covariance of `(dy, dθ)` of the frame at the centroid, x along the fit's direction.
     pub(crate) cov_at_centroid: Matrix2<f64>,
-    /// Smallest and largest coordinate of the points along the line (from the centroid).
-    pub(crate) t_min: f64,
-    pub(crate) t_max: f64,
     /// Root mean square distance of the points from the line (m).
     pub(crate) rms: f64,
     /// Expected error of the TLS angle (second order, rad): subtract it from the fit's angle.
@@ -224,7 +221,7 @@ impl BeamNoise {
     }
 }
 
-/// The covariance of a fit (see the module docs), its extent and residual, in one pass over
+/// The covariance of a fit (see the module docs), its angle bias and residuals, in one pass over
 /// its points and ranges.
 pub(crate) fn fit_statistics(
     fit: &LineFit,
@@ -234,7 +231,6 @@ pub(crate) fn fit_statistics(
 ) -> FitStatistics {
     let (mut s0, mut s1, mut s2, mut t2, mut e2) = (0.0, 0.0, 0.0, 0.0, 0.0);
     let (mut bias, mut chi2, mut along_var, mut along_var_v) = (0.0, 0.0, 0.0, 0.0);
-    let (mut t_min, mut t_max) = (f64::INFINITY, f64::NEG_INFINITY);
     for (q, &r) in points.iter().zip(ranges) {
         let d = q - fit.centroid;
         let t = d.dot(&fit.direction);
@@ -250,8 +246,6 @@ pub(crate) fn fit_statistics(
         s2 += t * t * v;
         t2 += t * t;
         e2 += e * e;
-        t_min = t_min.min(t);
-        t_max = t_max.max(t);
     }
     let n = points.len() as f64;
     // The measured coordinates carry the points' errors along the line: E[Σ t̂²] exceeds the
@@ -264,8 +258,6 @@ pub(crate) fn fit_statistics(
     let cov_at_centroid = Matrix2::new(s0 / (n * n), c01, c01, s2 / (t2 * t2));
     FitStatistics {
         cov_at_centroid,
-        t_min,
-        t_max,
         rms: (e2 / n).sqrt(),
         angle_bias: bias * (1.0 - 1.0 / n) / t2,
         residual_chi2: chi2,
