@@ -3,7 +3,7 @@
 
 use std::f64::consts::TAU;
 
-use nalgebra::{Matrix2, Vector2};
+use nalgebra::{Matrix2, Matrix3, Vector2};
 use segslam_geometry::{
     FeatureKind, GeometryError, LaserScan, Observation, Pose2, Segment, angle_diff, chi2_quantile,
 };
@@ -250,6 +250,8 @@ fn slide(p: &Matrix2<f64>, t: f64) -> Matrix2<f64> {
 struct Work {
     beam: Vec<usize>,
     p: Vec<Vector2<f64>>,
+    /// Unit beam directions (sensor frame).
+    b: Vec<Vector2<f64>>,
     r: Vec<f64>,
     phi: Vec<f64>,
     /// `brk[k]`: a cluster starts at point `k`.
@@ -261,6 +263,19 @@ struct Work {
 }
 
 impl Work {
+    fn with_capacity(n: usize) -> Self {
+        Self {
+            beam: Vec::with_capacity(n),
+            p: Vec::with_capacity(n),
+            b: Vec::with_capacity(n),
+            r: Vec::with_capacity(n),
+            phi: Vec::with_capacity(n),
+            brk: Vec::with_capacity(n),
+            prefix: Vec::with_capacity(n + 1),
+            cluster_start: Vec::with_capacity(n),
+        }
+    }
+
     fn len(&self) -> usize {
         self.p.len()
     }
@@ -268,6 +283,7 @@ impl Work {
     fn rotate_left(&mut self, k: usize) {
         self.beam.rotate_left(k);
         self.p.rotate_left(k);
+        self.b.rotate_left(k);
         self.r.rotate_left(k);
         self.phi.rotate_left(k);
         self.brk.rotate_left(k);
@@ -287,6 +303,12 @@ impl Work {
             let m = self.prefix[k].add(&Moments::of_point(&(self.p[k] - self.p[start])));
             self.prefix.push(m);
         }
+    }
+
+    /// The running sums of points `s..e` (one cluster), relative to the cluster's first point.
+    #[inline]
+    fn moments(&self, s: usize, e: usize) -> Moments {
+        self.prefix[e].sub(&self.prefix[s])
     }
 
     /// The TLS fit of points `s..e` (one cluster), directed from the first to the last point.
@@ -329,6 +351,8 @@ pub struct Extractor {
     merge_quantiles: [f64; MIN_LINE_POINTS],
     /// `χ²(1)` quantile at `line_confidence`: the end-point outlier test.
     outlier_threshold: f64,
+    /// `√2 σ_φ / tan λ`: the bearing part of the breakpoint margin per metre of range.
+    spacing_slide: f64,
     /// `χ²(k)` quantiles at `line_confidence` for `k = 0..=EXACT_QUANTILE_DOF`.
     line_quantiles: Vec<f64>,
     /// The standard normal quantile at `line_confidence`.
@@ -369,6 +393,8 @@ impl Extractor {
             merge_quantiles: [0.0, quantile(1.0)?, quantile(2.0)?],
             merge_threshold_point: quantile(1.0)?,
             outlier_threshold: line_quantiles[1],
+            spacing_slide: std::f64::consts::SQRT_2 * config.bearing_sigma
+                / config.breakpoint_lambda.tan(),
             line_quantiles,
             line_z,
             config,
@@ -448,10 +474,12 @@ impl Extractor {
             })
             .collect();
         let mut order: Vec<usize> = (0..n).collect();
-        if !scan.angles.windows(2).all(|w| w[0] <= w[1]) {
+        let sorted = scan.angles.windows(2).all(|w| w[0] <= w[1]);
+        if !sorted {
             order.sort_by(|&a, &b| scan.angles[a].total_cmp(&scan.angles[b]));
         }
-        let mut work = Work::default();
+        let directions = beam_directions(&scan.angles, sorted);
+        let mut work = Work::with_capacity(n);
         let mut no_return_since_last = false;
         let mut no_return_before_first = false;
         let mut gaps = Vec::with_capacity(n);
@@ -466,7 +494,8 @@ impl Extractor {
                 continue;
             }
             let (r, a) = (scan.ranges[i], scan.angles[i]);
-            let p = Vector2::new(r * a.cos(), r * a.sin());
+            let b = directions[i];
+            let p = b * r;
             if let Some(q) = work.p.last()
                 && (p - q).norm() <= DUPLICATE_TOLERANCE * (1.0 + r)
             {
@@ -475,6 +504,7 @@ impl Extractor {
             }
             work.beam.push(i);
             work.p.push(p);
+            work.b.push(b);
             work.r.push(r);
             work.phi.push(a);
             gaps.push(no_return_since_last);
@@ -493,8 +523,12 @@ impl Extractor {
         if m == 0 {
             return work;
         }
+        let mut geometry = BreakpointGeometry::new(self.config.breakpoint_lambda);
         let breaks: Vec<bool> = (1..m)
-            .map(|k| self.is_breakpoint(&work, k - 1, k, work.phi[k] - work.phi[k - 1], gaps[k]))
+            .map(|k| {
+                let ratio = geometry.ratio(work.phi[k] - work.phi[k - 1]);
+                self.is_breakpoint(&work, k - 1, k, ratio, gaps[k])
+            })
             .collect();
         work.brk[1..].copy_from_slice(&breaks);
         // The seam of a full-circle scan: the last and first beams are neighbours.
@@ -506,7 +540,8 @@ impl Extractor {
         if diag.full_circle && m >= 2 {
             let wrap_gap = (work.phi[0] + TAU - work.phi[m - 1]).abs();
             let no_return = no_return_since_last || no_return_before_first;
-            let wrap_break = self.is_breakpoint(&work, m - 1, 0, wrap_gap, no_return);
+            let ratio = geometry.ratio(wrap_gap);
+            let wrap_break = self.is_breakpoint(&work, m - 1, 0, ratio, no_return);
             if !wrap_break {
                 match (1..m).find(|&k| work.brk[k]) {
                     Some(k) => {
@@ -522,40 +557,38 @@ impl Extractor {
         work
     }
 
-    /// Whether points `a` and `b` (consecutive, `dphi` apart in bearing) belong to different
-    /// clusters: the adaptive breakpoint detector of Borges & Aldon (2004),
-    /// `D_max = r_a sin Δφ / sin(λ − Δφ) + k σ_r`, plus the hard gap and no-return rules.
-    fn is_breakpoint(&self, w: &Work, a: usize, b: usize, dphi: f64, no_return: bool) -> bool {
+    /// Whether points `a` and `b` (consecutive) belong to different clusters: the adaptive
+    /// breakpoint detector of Borges & Aldon (2004), `D_max = r_a sin Δφ / sin(λ − Δφ) + k σ`
+    /// (`ratio` is `sin Δφ / sin(λ − Δφ)`, infinite for `Δφ ≥ λ`), plus the hard gap and
+    /// no-return rules.
+    fn is_breakpoint(&self, w: &Work, a: usize, b: usize, ratio: f64, no_return: bool) -> bool {
         let c = &self.config;
         if no_return && c.break_on_no_return {
             return true;
         }
         let d = (w.p[b] - w.p[a]).norm();
-        if d > c.max_gap {
+        if d > c.max_gap || !ratio.is_finite() {
             return true;
         }
-        let dphi = dphi.abs();
-        if dphi >= c.breakpoint_lambda {
-            return true;
-        }
-        let d_max = w.r[a] * dphi.sin() / (c.breakpoint_lambda - dphi).sin()
-            + c.breakpoint_sigmas * self.spacing_sigma(w.r[a]);
-        d > d_max
+        d > w.r[a] * ratio + c.breakpoint_sigmas * self.spacing_sigma(w.r[a])
     }
 
     /// The noise margin unit of the breakpoint detector at range `r`: `σ_r` (Borges & Aldon),
     /// plus the spread that bearing errors give the spacing of consecutive points on a wall
     /// at the detector's limit incidence `λ` (a point slides along its beam by `r δφ cot β`,
     /// and two points differ by `√2` of that).
+    #[inline]
     fn spacing_sigma(&self, r: f64) -> f64 {
-        let slide = std::f64::consts::SQRT_2 * r * self.config.bearing_sigma
-            / self.config.breakpoint_lambda.tan();
-        self.config.range_sigma.hypot(slide)
+        if self.spacing_slide == 0.0 {
+            return self.config.range_sigma;
+        }
+        let slide = r * self.spacing_slide;
+        (self.config.range_sigma * self.config.range_sigma + slide * slide).sqrt()
     }
 
     fn piece(&self, w: &Work, s: usize, e: usize) -> Piece {
         let fit = w.fit(s, e).map(|f| {
-            let stats = fit_statistics(&f, &w.p[s..e], &w.r[s..e], &self.noise);
+            let stats = fit_statistics(&f, &w.p[s..e], &w.r[s..e], &w.b[s..e], &self.noise);
             (f, stats.cov_at_centroid)
         });
         Piece { s, e, fit, left_out: None }
@@ -610,7 +643,7 @@ impl Extractor {
                 // endpoints' noise, interpolated to the point.
                 let far_sigma = if length > 1e-12 {
                     let normal = Vector2::new(-chord.y, chord.x) / length;
-                    let var = |k: usize| self.noise.across_variance(&w.p[k], w.r[k], &normal);
+                    let var = |k: usize| self.noise.across_variance(&w.b[k], w.r[k], &normal);
                     let l = ((w.p[far] - a).dot(&chord) / (length * length)).clamp(0.0, 1.0);
                     (var(far) + (1.0 - l).powi(2) * var(s) + l * l * var(e - 1)).sqrt()
                 } else {
@@ -656,10 +689,7 @@ impl Extractor {
         let hi = (far + 1 + reach).min(e - 2);
         let mut best = (far + 1, f64::INFINITY);
         for cut in lo..=hi {
-            let cost = match (w.fit(s, cut), w.fit(cut, e)) {
-                (Some(a), Some(b)) => a.across + b.across,
-                _ => continue,
-            };
+            let cost = w.moments(s, cut).across() + w.moments(cut, e).across();
             if cost < best.1 {
                 best = (cut, cost);
             }
@@ -693,7 +723,7 @@ impl Extractor {
         let (mut chi2, mut worst, mut worst_z) = (0.0, s, -1.0);
         for k in s..e {
             let d = fit.offset_of(&w.p[k]);
-            let z = d * d / self.noise.across_variance(&w.p[k], w.r[k], &fit.normal);
+            let z = d * d / self.noise.across_variance(&w.b[k], w.r[k], &fit.normal);
             chi2 += z;
             if z > worst_z {
                 worst = k;
@@ -840,22 +870,42 @@ impl Extractor {
         moved
     }
 
-    /// Whether point `k` is an outlier of the line of `piece` (which does not contain it):
-    /// `e² / (v + σ²_line(t)) > χ²(1)` at the straightness confidence.
-    fn is_outlier(&self, w: &Work, piece: &Piece, k: usize) -> bool {
-        let z = self.point_to_line(w, piece, k);
+    /// Whether a point at squared normalised distance `z` (1 dof) from a line is an outlier
+    /// of it, at the straightness confidence.
+    #[inline]
+    fn is_outlier(&self, z: f64) -> bool {
         z.is_finite() && z > self.outlier_threshold
     }
 
     /// The squared normalised distance of point `k` from the line of `piece` (which does not
     /// contain it): `e² / (v + σ²_line(t))`, 1 dof.
     fn point_to_line(&self, w: &Work, piece: &Piece, k: usize) -> f64 {
-        let Some((fit, cov)) = piece.fit else { return f64::INFINITY };
+        match piece.fit {
+            Some((fit, cov)) => self.point_to(w, &fit, &cov, k),
+            None => f64::INFINITY,
+        }
+    }
+
+    /// `e² / (v + σ²_line(t))` of point `k` against the line `fit` with centroid covariance
+    /// `cov`.
+    #[inline]
+    fn point_to(&self, w: &Work, fit: &LineFit, cov: &Matrix2<f64>, k: usize) -> f64 {
         let q = w.p[k];
         let e = fit.offset_of(&q);
-        let var = self.noise.across_variance(&q, w.r[k], &fit.normal)
-            + slide(&cov, fit.coordinate_of(&q))[(0, 0)];
+        let var = self.noise.across_variance(&w.b[k], w.r[k], &fit.normal)
+            + slide(cov, fit.coordinate_of(&q))[(0, 0)];
         if var > 0.0 { e * e / var } else { f64::INFINITY }
+    }
+
+    /// The same against the line of `piece` without point `k` (one of its ends): the fit
+    /// without it is O(1) from the running sums; the line covariance is the piece's own (one
+    /// point more changes it by a factor near `n / (n − 1)`).
+    fn point_to_rest(&self, w: &Work, piece: &Piece, k: usize) -> f64 {
+        let (s, e) = if k == piece.s { (piece.s + 1, piece.e) } else { (piece.s, piece.e - 1) };
+        match (w.fit(s, e), piece.fit) {
+            (Some(fit), Some((_, cov))) => self.point_to(w, &fit, &cov, k),
+            _ => f64::INFINITY,
+        }
     }
 
     /// Leaves out of both pieces a boundary point that fits both lines (within the 1-dof
@@ -876,21 +926,20 @@ impl Extractor {
                 && next.s == cur.e
             {
                 let ambiguous = |k: usize, own: &Piece, other: &Piece| {
-                    self.point_to_line(w, own, k) < gate && self.point_to_line(w, other, k) < gate
+                    self.point_to_rest(w, own, k) < gate && self.point_to_line(w, other, k) < gate
                 };
                 let (last, first) = (cur.e - 1, next.s);
-                if ambiguous(last, &self.piece(w, cur.s, last), &next) {
+                if ambiguous(last, &cur, &next) {
                     cur = self.piece(w, cur.s, last);
                     out.push(cur);
                     out.push(self.piece(w, last, last + 1).left_out(PieceRejection::CornerPoint));
                     detached += 1;
                     continue;
                 }
-                let rest = self.piece(w, first + 1, next.e);
-                if ambiguous(first, &rest, &cur) {
+                if ambiguous(first, &next, &cur) {
                     out.push(cur);
                     out.push(self.piece(w, first, first + 1).left_out(PieceRejection::CornerPoint));
-                    pending = Some(rest);
+                    pending = Some(self.piece(w, first + 1, next.e));
                     detached += 1;
                     continue;
                 }
@@ -908,33 +957,29 @@ impl Extractor {
         let mut trimmed = 0;
         let mut out = Vec::with_capacity(pieces.len());
         for piece in pieces.iter() {
-            let (mut s, mut e) = (piece.s, piece.e);
+            let mut cur = *piece;
             let (mut head, mut tail) = (Vec::new(), Vec::new());
             for _ in 0..MAX_TRIMMED_PER_END {
-                if e - s <= self.config.min_points.max(3) {
+                if cur.e - cur.s <= self.config.min_points.max(3)
+                    || !self.is_outlier(self.point_to_rest(w, &cur, cur.e - 1))
+                {
                     break;
                 }
-                let rest = self.piece(w, s, e - 1);
-                if !self.is_outlier(w, &rest, e - 1) {
-                    break;
-                }
-                tail.push(self.piece(w, e - 1, e).left_out(PieceRejection::Outlier));
-                e -= 1;
+                tail.push(self.piece(w, cur.e - 1, cur.e).left_out(PieceRejection::Outlier));
+                cur = self.piece(w, cur.s, cur.e - 1);
             }
             for _ in 0..MAX_TRIMMED_PER_END {
-                if e - s <= self.config.min_points.max(3) {
+                if cur.e - cur.s <= self.config.min_points.max(3)
+                    || !self.is_outlier(self.point_to_rest(w, &cur, cur.s))
+                {
                     break;
                 }
-                let rest = self.piece(w, s + 1, e);
-                if !self.is_outlier(w, &rest, s) {
-                    break;
-                }
-                head.push(self.piece(w, s, s + 1).left_out(PieceRejection::Outlier));
-                s += 1;
+                head.push(self.piece(w, cur.s, cur.s + 1).left_out(PieceRejection::Outlier));
+                cur = self.piece(w, cur.s + 1, cur.e);
             }
             trimmed += head.len() + tail.len();
             out.extend(head);
-            out.push(if (s, e) == (piece.s, piece.e) { *piece } else { self.piece(w, s, e) });
+            out.push(cur);
             out.extend(tail.into_iter().rev());
         }
         *pieces = out;
@@ -989,7 +1034,7 @@ impl Extractor {
             return Err(PieceRejection::TooFewPoints);
         }
         let fit = w.fit(s, e).ok_or(PieceRejection::Degenerate)?;
-        let stats = fit_statistics(&fit, &w.p[s..e], &w.r[s..e], &self.noise);
+        let stats = fit_statistics(&fit, &w.p[s..e], &w.r[s..e], &w.b[s..e], &self.noise);
         // Remove the second-order angle bias of TLS under range noise (see `fit`); the
         // covariance moves by O(bias), far below its own precision. The endpoints are the
         // projections of the extreme points on the final line.
@@ -1017,8 +1062,21 @@ impl Extractor {
         let robot_from_segment = scan.robot_from_sensor.compose(&sensor_from_segment);
         let segment = Segment::new(robot_from_segment, t_min - t_mid, t_max - t_mid)
             .map_err(|_| PieceRejection::Degenerate)?;
-        let observation =
-            Observation::segment(&segment, &cov).map_err(|_| PieceRejection::Degenerate)?;
+        // The covariance is symmetric by construction; check it is positive definite here (a
+        // 2x2 test) rather than with `Observation::segment`'s general eigen-decomposition.
+        let det = cov[(0, 0)] * cov[(1, 1)] - cov[(0, 1)] * cov[(1, 0)];
+        if !(cov.iter().all(|v| v.is_finite()) && cov[(0, 0)] > 0.0 && det > 0.0) {
+            return Err(PieceRejection::Degenerate);
+        }
+        let mut padded = Matrix3::zeros();
+        padded.fixed_view_mut::<2, 2>(0, 0).copy_from(&cov);
+        let observation = Observation {
+            kind: FeatureKind::Segment,
+            robot_from_feature: segment.frame(),
+            cov: padded,
+            extent: Some((segment.start(), segment.end())),
+            id: None,
+        };
         Ok(ExtractedSegment {
             segment,
             cov,
@@ -1028,6 +1086,68 @@ impl Extractor {
             last_beam: w.beam[e - 1],
             rms_residual: stats.rms,
         })
+    }
+}
+
+/// Unit direction of every beam. For uniformly spaced sorted angles (every driver's scans)
+/// the directions are rotated one increment at a time, re-seeded with an exact `sin_cos`
+/// every 32 beams (error below 1e-14), instead of one `sin_cos` per beam.
+fn beam_directions(angles: &[f64], sorted: bool) -> Vec<Vector2<f64>> {
+    const RESEED: usize = 32;
+    let n = angles.len();
+    let exact = |a: f64| {
+        let (s, c) = a.sin_cos();
+        Vector2::new(c, s)
+    };
+    let uniform = sorted && n >= 3 && {
+        let inc = (angles[n - 1] - angles[0]) / (n - 1) as f64;
+        let tol = 1e-12 * (1.0 + angles[0].abs().max(angles[n - 1].abs()));
+        angles.iter().enumerate().all(|(i, a)| (a - (angles[0] + i as f64 * inc)).abs() <= tol)
+    };
+    if !uniform {
+        return angles.iter().map(|a| exact(*a)).collect();
+    }
+    let inc = (angles[n - 1] - angles[0]) / (n - 1) as f64;
+    let (si, ci) = inc.sin_cos();
+    let mut out = Vec::with_capacity(n);
+    let mut d = exact(angles[0]);
+    for (i, a) in angles.iter().enumerate() {
+        if i % RESEED == 0 {
+            d = exact(*a);
+        }
+        out.push(d);
+        d = Vector2::new(ci * d.x - si * d.y, si * d.x + ci * d.y);
+    }
+    out
+}
+
+/// `sin Δφ / sin(λ − Δφ)` of the breakpoint detector, cached for the last `Δφ` (uniform
+/// scans have one, up to rounding).
+struct BreakpointGeometry {
+    lambda: f64,
+    last: f64,
+    ratio: f64,
+}
+
+impl BreakpointGeometry {
+    fn new(lambda: f64) -> Self {
+        Self { lambda, last: f64::NAN, ratio: f64::NAN }
+    }
+
+    #[inline]
+    fn ratio(&mut self, dphi: f64) -> f64 {
+        let dphi = dphi.abs();
+        // Increments of a uniform scan differ in their last bits only.
+        let hit = (dphi - self.last).abs() <= 1e-12; // false while `last` is NaN
+        if !hit {
+            self.last = dphi;
+            self.ratio = if dphi >= self.lambda {
+                f64::INFINITY
+            } else {
+                dphi.sin() / (self.lambda - dphi).sin()
+            };
+        }
+        self.ratio
     }
 }
 

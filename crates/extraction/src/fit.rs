@@ -75,6 +75,21 @@ impl Moments {
         }
     }
 
+    /// The TLS residual sum of squares (the scatter across the best line) without forming
+    /// the line: no trigonometry, for the split's search over cut points.
+    #[inline]
+    pub(crate) fn across(&self) -> f64 {
+        if self.n < 1.5 {
+            return 0.0;
+        }
+        let (mx, my) = (self.sx / self.n, self.sy / self.n);
+        let cxx = (self.sxx - self.sx * mx).max(0.0);
+        let cyy = (self.syy - self.sy * my).max(0.0);
+        let cxy = self.sxy - self.sx * my;
+        let half_diff = 0.5 * (cxx - cyy);
+        (0.5 * (cxx + cyy) - (half_diff * half_diff + cxy * cxy).sqrt()).max(0.0)
+    }
+
     #[inline]
     pub(crate) fn sub(&self, o: &Self) -> Self {
         Self {
@@ -114,7 +129,7 @@ impl LineFit {
         let cyy = (m.syy - m.sy * my).max(0.0);
         let cxy = m.sxy - m.sx * my;
         let half_diff = 0.5 * (cxx - cyy);
-        let root = half_diff.hypot(cxy);
+        let root = (half_diff * half_diff + cxy * cxy).sqrt();
         let mean = 0.5 * (cxx + cyy);
         let along = mean + root;
         let across = (mean - root).max(0.0);
@@ -194,30 +209,29 @@ pub(crate) struct BeamNoise {
 }
 
 impl BeamNoise {
-    /// Variance of the error of point `q` (range `r`) across a line of normal `n`.
+    /// Variance of the error of a point (unit beam direction `b`, range `r`) across a line of
+    /// normal `n`.
     #[inline]
-    pub(crate) fn across_variance(&self, q: &Vector2<f64>, r: f64, n: &Vector2<f64>) -> f64 {
-        let b = q / r;
-        let nb = n.dot(&b);
-        let nb_perp = n.x * (-b.y) + n.y * b.x;
+    pub(crate) fn across_variance(&self, b: &Vector2<f64>, r: f64, n: &Vector2<f64>) -> f64 {
+        let nb = n.dot(b);
+        let nb_perp = n.y * b.x - n.x * b.y;
         self.range_var * nb * nb + r * r * self.bearing_var * nb_perp * nb_perp
     }
 
-    /// Covariance of the error of point `q` along a line (direction `u`) with its error across
+    /// Covariance of the error of a point along a line (direction `u`) with its error across
     /// it (normal `n`): `uᵀ C n`. Range noise moves a point along its beam, so at grazing
     /// incidence the two are strongly correlated, which biases the TLS angle at second order.
     #[inline]
     pub(crate) fn along_across_covariance(
         &self,
-        q: &Vector2<f64>,
+        b: &Vector2<f64>,
         r: f64,
         u: &Vector2<f64>,
         n: &Vector2<f64>,
     ) -> f64 {
-        let b = q / r;
-        let b_perp = Vector2::new(-b.y, b.x);
-        self.range_var * u.dot(&b) * n.dot(&b)
-            + r * r * self.bearing_var * u.dot(&b_perp) * n.dot(&b_perp)
+        let (ub, nb) = (u.dot(b), n.dot(b));
+        let (ub_perp, nb_perp) = (u.y * b.x - u.x * b.y, n.y * b.x - n.x * b.y);
+        self.range_var * ub * nb + r * r * self.bearing_var * ub_perp * nb_perp
     }
 }
 
@@ -227,17 +241,18 @@ pub(crate) fn fit_statistics(
     fit: &LineFit,
     points: &[Vector2<f64>],
     ranges: &[f64],
+    beams: &[Vector2<f64>],
     noise: &BeamNoise,
 ) -> FitStatistics {
     let (mut s0, mut s1, mut s2, mut t2, mut e2) = (0.0, 0.0, 0.0, 0.0, 0.0);
     let (mut bias, mut chi2, mut along_var, mut along_var_v) = (0.0, 0.0, 0.0, 0.0);
-    for (q, &r) in points.iter().zip(ranges) {
+    for ((q, &r), b) in points.iter().zip(ranges).zip(beams) {
         let d = q - fit.centroid;
         let t = d.dot(&fit.direction);
         let e = d.dot(&fit.normal);
-        let v = noise.across_variance(q, r, &fit.normal);
-        bias += noise.along_across_covariance(q, r, &fit.direction, &fit.normal);
-        let a = noise.across_variance(q, r, &fit.direction);
+        let v = noise.across_variance(b, r, &fit.normal);
+        bias += noise.along_across_covariance(b, r, &fit.direction, &fit.normal);
+        let a = noise.across_variance(b, r, &fit.direction);
         along_var += a;
         along_var_v += a * v;
         chi2 += e * e / v;
@@ -326,7 +341,8 @@ mod tests {
         };
         let pts = points(&ranges, &bearings);
         let fit = fit_of(&pts);
-        let stats = fit_statistics(&fit, &pts, &ranges, &noise);
+        let dirs: Vec<Vector2<f64>> = pts.iter().zip(&ranges).map(|(p, r)| p / *r).collect();
+        let stats = fit_statistics(&fit, &pts, &ranges, &dirs, &noise);
         // (dy, dθ) of a perturbed fit relative to the nominal centroid frame.
         let perturbation = |other: &LineFit| {
             let dtheta = segslam_geometry::angle_diff(other.angle(), fit.angle());
@@ -385,7 +401,8 @@ mod tests {
             let fit = LineFit::from_moments(&moments(&pts, &pts[0]), &pts[0])
                 .expect("fit")
                 .oriented(&(pts[pts.len() - 1] - pts[0]));
-            let stats = fit_statistics(&fit, &pts, &ranges, &noise);
+            let dirs: Vec<Vector2<f64>> = pts.iter().zip(&ranges).map(|(p, r)| p / *r).collect();
+            let stats = fit_statistics(&fit, &pts, &ranges, &dirs, &noise);
             raw += segslam_geometry::angle_diff(fit.angle(), true_angle);
             corrected +=
                 segslam_geometry::angle_diff(fit.rotated(-stats.angle_bias).angle(), true_angle);
