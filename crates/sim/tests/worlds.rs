@@ -176,3 +176,60 @@ fn uncalibrated_odometry_is_six_percent_long() {
     let length: f64 = positions.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
     assert!((length / log.path_length() - 1.06).abs() < 1e-9);
 }
+
+/// The BVH ray cast agrees with a brute-force intersection of the ray with every segment:
+/// same first segment, same range, on 2000 random rays per world.
+#[test]
+fn ray_casts_agree_with_brute_force() {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    for world in worlds::all().expect("built-in worlds build") {
+        let (lo, hi) = world.bounds();
+        for _ in 0..2000 {
+            let o = Vector2::new(rng.random_range(lo.x..hi.x), rng.random_range(lo.y..hi.y));
+            let angle: f64 = rng.random_range(-3.2..3.2);
+            let d = Vector2::new(angle.cos(), angle.sin());
+            // o + t d = a + s (b − a), 0 ≤ s ≤ 1, t ≥ 0.
+            let brute = world
+                .segments()
+                .iter()
+                .enumerate()
+                .filter_map(|(k, seg)| {
+                    let [a, b] = seg.endpoints;
+                    let e = b - a;
+                    let den = d.perp(&e);
+                    if den.abs() < 1e-15 {
+                        return None;
+                    }
+                    let w = a - o;
+                    let t = w.perp(&e) / den;
+                    let s = w.perp(&d) / den;
+                    (t >= 0.0 && (0.0..=1.0).contains(&s) && t < 30.0).then_some((t, k))
+                })
+                .min_by(|x, y| x.0.total_cmp(&y.0));
+            let bvh = world.cast_ray(&o, angle, 30.0);
+            match (brute, bvh) {
+                (None, None) => {}
+                (Some((t, k)), Some(hit)) => {
+                    assert!(
+                        (t - hit.range).abs() < 1e-9,
+                        "{}: range {} vs {t}",
+                        world.name(),
+                        hit.range
+                    );
+                    // Rays through a shared endpoint may name either segment.
+                    let q = o + d * t;
+                    let on_both =
+                        world.segments()[hit.segment].segment.distance_to_point(&q) < 1e-9;
+                    assert!(
+                        hit.segment == k || on_both,
+                        "{}: segment {} vs {k}",
+                        world.name(),
+                        hit.segment
+                    );
+                }
+                other => panic!("{}: brute force and BVH disagree: {other:?}", world.name()),
+            }
+        }
+    }
+}
