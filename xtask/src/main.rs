@@ -9,6 +9,7 @@
 mod eval;
 mod plot;
 mod reproduce;
+mod sim;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -32,7 +33,7 @@ enum Task {
     /// Reproduce the paper's Section 2 figures (inconsistency study).
     Reproduce(reproduce::ReproduceArgs),
     /// Simulate a built-in world and write a CARMEN log with ground truth.
-    Sim,
+    Sim(sim::SimArgs),
     /// Evaluate a trajectory against a relations file (Kümmerle et al. 2009).
     Eval(eval::EvalArgs),
 }
@@ -43,7 +44,7 @@ impl Task {
         ("demo", Some("issue 7: segment SLAM end to end")),
         ("run", Some("issue 7: segment SLAM end to end")),
         ("reproduce", None),
-        ("sim", Some("issue 4: indoor world simulator and segment extraction")),
+        ("sim", None),
         ("eval", None),
     ];
 }
@@ -87,7 +88,7 @@ fn main() -> Result<()> {
         }
         Some(Task::Run) => not_built("run"),
         Some(Task::Reproduce(args)) => reproduce::run(&args),
-        Some(Task::Sim) => not_built("sim"),
+        Some(Task::Sim(args)) => sim::run(&args),
         Some(Task::Eval(args)) => eval::run(&args),
     }
 }
