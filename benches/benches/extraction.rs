@@ -1,6 +1,7 @@
 //! Benchmarks of segment extraction: the whole pipeline (validity, breakpoints, split, merge,
 //! fits with covariances) on simulated scans of the `office` world, one scan per iteration,
-//! cycling through 200 scans taken along the world's route.
+//! cycling through 200 scans taken along the world's route; and, when `SEGSLAM_DATA` is set,
+//! on the first 500 scans of three real logs (`extraction/real/<dataset>`).
 
 use std::hint::black_box;
 
@@ -46,6 +47,29 @@ fn benches() {
         });
     }
     group.finish();
+
+    // Real logs (when `SEGSLAM_DATA` is set): the first 500 scans of each, cycled.
+    if let Some(root) = segslam_io::datasets::data_root() {
+        let mut group = c.benchmark_group("extraction/real");
+        group.throughput(Throughput::Elements(1));
+        for name in ["intel", "mit-csail", "fr079"] {
+            let dataset = segslam_io::datasets::Dataset::open(&root, name).expect("dataset reads");
+            let scans: Vec<LaserScan> =
+                dataset.log.scans().take(500).map(|r| r.scan.clone()).collect();
+            let extractor =
+                Extractor::new(ExtractionConfig::for_beam_count(scans[0].len())).expect("preset");
+            group.bench_with_input(BenchmarkId::from_parameter(name), &scans, |b, scans| {
+                let mut i = 0;
+                b.iter(|| {
+                    i = (i + 1) % scans.len();
+                    black_box(extractor.extract(black_box(&scans[i])))
+                })
+            });
+        }
+        group.finish();
+    } else {
+        eprintln!("extraction/real skipped: SEGSLAM_DATA is unset");
+    }
     c.final_summary();
 }
 
