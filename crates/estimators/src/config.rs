@@ -1,11 +1,16 @@
-//! Configuration of the SPMap EKFs.
+//! Configuration of the SPMap EKFs and of shape constraints.
 
 use serde::{Deserialize, Serialize};
 
 use crate::{EstimatorError, MeasurementForm};
 
-/// Configuration of [`GlobalEkf`](crate::GlobalEkf) and [`LocalEkf`](crate::LocalEkf).
+/// Configuration of [`GlobalEkf`](crate::GlobalEkf), [`LocalEkf`](crate::LocalEkf) and the
+/// EKF core of [`ShapeEkf`](crate::ShapeEkf).
+///
+/// Serialised with every field optional (missing fields take the [`robust`](Self::robust)
+/// values, the [`Default`]) and unknown fields refused.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct EkfConfig {
     /// The measurement equation (the paper's implicit pairing constraint by default).
     pub measurement: MeasurementForm,
@@ -13,13 +18,59 @@ pub struct EkfConfig {
     /// observed segment can pair with a map segment only if their extents overlap within
     /// this margin ([`segslam_association::CompatibilityModel::geometric_gate`]).
     pub segment_overlap_margin: f64,
+    /// Widening of that margin with the robot's uncertainty, in standard deviations: the
+    /// margin used is `segment_overlap_margin + segment_overlap_sigmas · σ`, where `σ` is the
+    /// standard deviation, along the map segment, of the observed segment's farther endpoint
+    /// placed in the map by the uncertain robot (position and heading). A robot that has
+    /// drifted metres along a corridor still finds the short walls it mapped there. 0 keeps
+    /// the fixed margin.
+    pub segment_overlap_sigmas: f64,
+    /// Re-centring of map segments (m): when the middle of a segment's extent is farther than
+    /// this from its frame's origin (the extent grew to one side), the frame slides to the
+    /// middle, with the exact change of its perturbation (`FeatureKind::Segment.self_binding`,
+    /// `[[1, t], [0, 1]]`, applied to its covariance rows and columns). Linearisations and
+    /// the shape constraints' colinearity then look at the segment where it is. `None`: never.
+    /// A change of frame, not of the model: to first order the estimate is the same.
+    pub recenter_distance: Option<f64>,
+    /// Unpaired observed segments shorter than this (m) are not added to the map (they are
+    /// reported in [`UpdateReport::ignored`](crate::UpdateReport::ignored)); they still pair
+    /// with map segments. 0 adds every segment, as the paper does.
+    pub min_new_segment_length: f64,
+    /// Guard against duplicate features: an unpaired observation is added only if it is
+    /// incompatible with every map feature at this confidence (geometric gate, then
+    /// `hᵀ S⁻¹ h < χ²(dim, α)` after the update), otherwise it is ignored (reported in
+    /// [`UpdateReport::ignored`](crate::UpdateReport::ignored)). An associator at `α = 0.95`
+    /// rejects 5 % of correct pairings, and one-to-one association leaves the second piece
+    /// of a wall seen in two pieces unpaired: without the guard each becomes a second copy
+    /// of a mapped wall. `None`: every unpaired observation is added (the paper, Eq. 13).
+    pub new_feature_confidence: Option<f64>,
 }
 
 impl EkfConfig {
-    /// The paper's EKF (Section 2.1): implicit measurement equation; overlap margin 0.5 m.
+    /// The paper's EKF (Section 2.1): implicit measurement equation, every unpaired
+    /// observation added. The paper does not say how it gates segments geometrically; ours:
+    /// overlap within 0.5 m plus 3 σ of the robot's uncertainty along the segment, and
+    /// segments re-centred when their middle is more than 1 m from their frame's origin.
     #[must_use]
     pub fn paper() -> Self {
-        Self { measurement: MeasurementForm::Implicit, segment_overlap_margin: 0.5 }
+        Self {
+            measurement: MeasurementForm::Implicit,
+            segment_overlap_margin: 0.5,
+            segment_overlap_sigmas: 3.0,
+            recenter_distance: Some(1.0),
+            min_new_segment_length: 0.0,
+            new_feature_confidence: None,
+        }
+    }
+
+    /// [`paper`](Self::paper) with the duplicate guard at `α = 0.999`
+    /// ([`new_feature_confidence`](Self::new_feature_confidence)): on simulated runs of the
+    /// built-in worlds with JCBB at 95 %, the paper's rule maps each wall about three times
+    /// (`tests/end_to_end.rs`). What [`EstimatorConfig::from_name`](crate::EstimatorConfig::from_name)
+    /// builds.
+    #[must_use]
+    pub fn robust() -> Self {
+        Self { new_feature_confidence: Some(0.999), ..Self::paper() }
     }
 
     /// The same with the explicit measurement equation `z = ⊖x_R ⊕ x_F`.
@@ -33,12 +84,25 @@ impl EkfConfig {
     /// # Errors
     /// [`EstimatorError::Config`] naming the bad field.
     pub fn validate(&self) -> Result<(), EstimatorError> {
-        let m = self.segment_overlap_margin;
-        if !(m.is_finite() && m >= 0.0) {
+        non_negative("segment_overlap_margin", self.segment_overlap_margin)?;
+        non_negative("segment_overlap_sigmas", self.segment_overlap_sigmas)?;
+        non_negative("min_new_segment_length", self.min_new_segment_length)?;
+        if let Some(c) = self.new_feature_confidence
+            && !(c > 0.0 && c < 1.0)
+        {
             return Err(EstimatorError::Config {
-                what: "segment_overlap_margin",
-                value: m.to_string(),
-                why: "must be finite and non-negative (m)",
+                what: "new_feature_confidence",
+                value: c.to_string(),
+                why: "must be in (0, 1), or absent to add every unpaired observation",
+            });
+        }
+        if let Some(d) = self.recenter_distance
+            && !(d.is_finite() && d > 0.0)
+        {
+            return Err(EstimatorError::Config {
+                what: "recenter_distance",
+                value: d.to_string(),
+                why: "must be finite and positive (m), or absent to never re-centre",
             });
         }
         Ok(())
@@ -46,7 +110,204 @@ impl EkfConfig {
 }
 
 impl Default for EkfConfig {
+    /// [`robust`](Self::robust): what a missing field in a configuration file takes, and what
+    /// [`EstimatorConfig::from_name`](crate::EstimatorConfig::from_name) builds.
+    fn default() -> Self {
+        Self::robust()
+    }
+}
+
+fn non_negative(what: &'static str, value: f64) -> Result<(), EstimatorError> {
+    if value.is_finite() && value >= 0.0 {
+        return Ok(());
+    }
+    Err(EstimatorError::Config {
+        what,
+        value: value.to_string(),
+        why: "must be finite and non-negative",
+    })
+}
+
+/// The geometric relations that shape constraints impose between two segments F1 and F2,
+/// on their relative location `x_F1F2 = ⊖x_WF1 ⊕ x_WF2 = (x, y, θ)` (paper Section 3.1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ShapeRelation {
+    /// `θ = 0 (mod π)`: one row.
+    Parallel,
+    /// `θ = ±π/2`: one row.
+    Orthogonal,
+    /// `y = 0` and `θ = 0 (mod π)`: F2's origin on F1's line, same direction; two rows.
+    Colinear,
+}
+
+impl ShapeRelation {
+    /// Every relation, in the order of the paper's text.
+    pub const ALL: [ShapeRelation; 3] = [Self::Parallel, Self::Orthogonal, Self::Colinear];
+
+    /// Number of constrained rows.
+    #[must_use]
+    pub const fn dim(self) -> usize {
+        match self {
+            Self::Parallel | Self::Orthogonal => 1,
+            Self::Colinear => 2,
+        }
+    }
+}
+
+/// How the one relation applied to a new segment is chosen among those that pass the
+/// chi-square test.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RelationChoice {
+    /// The most constraining relation first (colinear, then parallel or orthogonal), and
+    /// among those the minimum Mahalanobis distance. Needed because the 2-dof distance of
+    /// colinearity is never below the 1-dof distance of parallelism with the same segment
+    /// (a marginal's distance never exceeds the joint's), so a plain minimum would almost
+    /// never choose colinearity.
+    #[default]
+    StrongestFirst,
+    /// The minimum Mahalanobis distance `hᵀ S⁻¹ h` over every relation, whatever its
+    /// dimension: the paper's words taken literally.
+    MinimumDistance,
+}
+
+/// Configuration of the shape constraints of [`ShapeEkf`](crate::ShapeEkf) (paper
+/// Section 3.1, Fig. 9).
+///
+/// Serialised with every field optional (missing fields take the [`paper`](Self::paper)
+/// values) and unknown fields refused.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShapeConfig {
+    /// Map segments shorter than this (m) are not related to ("to avoid incorrect
+    /// pairings", 2 m in the paper).
+    pub min_length: f64,
+    /// New segments shorter than this (m) are not constrained (0 in the paper).
+    pub min_new_length: f64,
+    /// Confidence of the chi-square test a relation must pass (`hᵀ S⁻¹ h < χ²(dim, α)`).
+    pub confidence: f64,
+    /// Look for parallel segments.
+    pub parallel: bool,
+    /// Look for orthogonal segments.
+    pub orthogonal: bool,
+    /// Look for colinear segments.
+    pub colinear: bool,
+    /// Which passing relation is applied.
+    pub choice: RelationChoice,
+    /// Whether a new segment may be related to another segment added in the same update.
+    /// Off by default: two segments of one scan share the robot's error, so a relation
+    /// between them tells nothing about the robot's heading, which is what the constraints
+    /// are for; the paper's pseudocode (Fig. 9) searches the whole map.
+    pub relate_new_to_new: bool,
+    /// Rank tolerance of the perfect (`R = 0`) update: a constraint row whose variance,
+    /// conditioned on the rows kept before it and relative to its variance if the two
+    /// segments were independent, is below this, is already enforced and is dropped
+    /// (pivoted Cholesky with a threshold, never an inverse of `S`).
+    pub rank_tolerance: f64,
+}
+
+impl ShapeConfig {
+    /// Section 3.1: parallelism, orthogonality and colinearity with map segments of at
+    /// least 2 m, the minimum-distance relation that passes a 95 % chi-square test (the
+    /// paper gives no confidence; 95 % is the association's), colinearity preferred
+    /// ([`RelationChoice::StrongestFirst`]).
+    #[must_use]
+    pub fn paper() -> Self {
+        Self {
+            min_length: 2.0,
+            min_new_length: 0.0,
+            confidence: 0.95,
+            parallel: true,
+            orthogonal: true,
+            colinear: true,
+            choice: RelationChoice::StrongestFirst,
+            relate_new_to_new: false,
+            rank_tolerance: 1e-9,
+        }
+    }
+
+    /// The paper's experiments (Table 1, Figs. 13-14, 19: "using only parallelism as shape
+    /// constraint"): [`paper`](Self::paper) with parallelism alone.
+    #[must_use]
+    pub fn parallel_only() -> Self {
+        Self { orthogonal: false, colinear: false, ..Self::paper() }
+    }
+
+    /// The relations this configuration looks for.
+    #[must_use]
+    pub fn relations(&self) -> Vec<ShapeRelation> {
+        ShapeRelation::ALL
+            .into_iter()
+            .filter(|r| match r {
+                ShapeRelation::Parallel => self.parallel,
+                ShapeRelation::Orthogonal => self.orthogonal,
+                ShapeRelation::Colinear => self.colinear,
+            })
+            .collect()
+    }
+
+    /// Checks every field.
+    ///
+    /// # Errors
+    /// [`EstimatorError::Config`] naming the bad field.
+    pub fn validate(&self) -> Result<(), EstimatorError> {
+        non_negative("shape.min_length", self.min_length)?;
+        non_negative("shape.min_new_length", self.min_new_length)?;
+        if !(self.confidence > 0.0 && self.confidence < 1.0) {
+            return Err(EstimatorError::Config {
+                what: "shape.confidence",
+                value: self.confidence.to_string(),
+                why: "must be in (0, 1)",
+            });
+        }
+        if !(self.rank_tolerance > 0.0 && self.rank_tolerance < 1.0) {
+            return Err(EstimatorError::Config {
+                what: "shape.rank_tolerance",
+                value: self.rank_tolerance.to_string(),
+                why: "must be in (0, 1)",
+            });
+        }
+        Ok(())
+    }
+}
+
+impl Default for ShapeConfig {
     fn default() -> Self {
         Self::paper()
+    }
+}
+
+/// Configuration of [`ShapeEkf`](crate::ShapeEkf): its EKF core and its shape constraints.
+/// The [`Default`] is [`robust`](Self::robust).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShapeEkfConfig {
+    /// The EKF core.
+    pub ekf: EkfConfig,
+    /// The shape constraints.
+    pub shape: ShapeConfig,
+}
+
+impl ShapeEkfConfig {
+    /// [`EkfConfig::paper`] with [`ShapeConfig::paper`].
+    #[must_use]
+    pub fn paper() -> Self {
+        Self { ekf: EkfConfig::paper(), shape: ShapeConfig::paper() }
+    }
+
+    /// [`EkfConfig::robust`] with [`ShapeConfig::paper`].
+    #[must_use]
+    pub fn robust() -> Self {
+        Self { ekf: EkfConfig::robust(), shape: ShapeConfig::paper() }
+    }
+
+    /// Checks both parts.
+    ///
+    /// # Errors
+    /// [`EstimatorError::Config`] naming the bad field.
+    pub fn validate(&self) -> Result<(), EstimatorError> {
+        self.ekf.validate()?;
+        self.shape.validate()
     }
 }

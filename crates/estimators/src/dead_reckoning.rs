@@ -8,7 +8,7 @@ use crate::estimator::{
     additive_to_perturbation, check_increment, check_observation, check_psd,
     perturbation_to_additive, symmetrize3,
 };
-use crate::{Estimator, EstimatorError, FeatureId, MapFeature, UpdateReport};
+use crate::{CovarianceHealth, Estimator, EstimatorError, FeatureId, MapFeature, UpdateReport};
 
 /// Odometry integration with first-order covariance propagation; observations are checked,
 /// then ignored, and the map stays empty.
@@ -86,5 +86,9 @@ impl Estimator for DeadReckoning {
 
     fn num_features(&self) -> usize {
         0
+    }
+
+    fn covariance_health(&self) -> Option<CovarianceHealth> {
+        Some(CovarianceHealth::of_matrix3(&self.cov))
     }
 }

@@ -5,7 +5,7 @@ use segslam_association::Associator;
 use segslam_geometry::{FeatureKind, Gaussian, Observation, Pose2};
 use serde::{Deserialize, Serialize};
 
-use crate::EstimatorError;
+use crate::{CovarianceHealth, EstimatorError, ShapeConstraint};
 
 /// The identity of a map feature, assigned by the estimator when the feature is added and
 /// stable for the estimator's life (never reused, also after deletions).
@@ -72,6 +72,11 @@ pub struct UpdateReport {
     pub nis_dof: usize,
     /// Whether the estimator changed its base frame in this call (the local EKF, Eq. 29).
     pub base_changed: bool,
+    /// The shape constraints chosen for the features added in this call (paper Section 3.1;
+    /// only [`ShapeEkf`](crate::ShapeEkf) makes them), with what the perfect update did
+    /// with each.
+    #[serde(default)]
+    pub constraints: Vec<ShapeConstraint>,
 }
 
 /// One step of input, for [`Estimator::step`]: odometry, features to forget, observations.
@@ -208,6 +213,14 @@ pub trait Estimator {
     /// Whatever the deferred work reports.
     fn finish(&mut self) -> Result<(), EstimatorError> {
         Ok(())
+    }
+
+    /// The health of the estimator's whole state covariance (symmetry, smallest eigenvalue,
+    /// finiteness), or `None` for an estimator that does not keep one. `O(N³)` in the state
+    /// dimension: for the end of a run, or every few hundred steps (see
+    /// [`CovarianceHealth`]). Defaults to `None`.
+    fn covariance_health(&self) -> Option<CovarianceHealth> {
+        None
     }
 }
 

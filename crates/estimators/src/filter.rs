@@ -13,9 +13,11 @@ use faer::linalg::matmul::matmul;
 use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
 use faer::{Accum, Mat, MatRef, Par, Side};
 use nalgebra::{Matrix3, Vector3};
+use segslam_association::joint::individual_distance;
 use segslam_association::{Associator, CompatibilityModel, Hypothesis, Innovation, Pairing};
 use segslam_geometry::{
-    FeatureKind, Gaussian, Observation, Pose2, Segment, apply_perturbation, new_feature_jacobians,
+    FeatureKind, Gaussian, Observation, Pose2, Segment, apply_perturbation, chi2_quantile,
+    new_feature_jacobians,
 };
 
 use crate::estimator::{
@@ -23,8 +25,8 @@ use crate::estimator::{
     perturbation_to_additive, symmetrize3,
 };
 use crate::frames::change_of_base;
-use crate::measurement::{MeasurementForm, MeasurementLinearization, linearize_pairing};
-use crate::{EkfConfig, EstimatorError, FeatureId, MapFeature, UpdateReport};
+use crate::measurement::{MeasurementLinearization, linearize_pairing};
+use crate::{CovarianceHealth, EkfConfig, EstimatorError, FeatureId, MapFeature, UpdateReport};
 
 /// One element of the state besides the robot.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -49,9 +51,10 @@ pub(crate) struct SpMapFilter {
     pub(crate) elements: Vec<Element>,
     /// Covariance of the stacked perturbations (symmetric).
     pub(crate) p: Mat<f64>,
-    pub(crate) form: MeasurementForm,
-    /// Margin (m) of the segment-overlap geometric gate.
-    pub(crate) overlap_margin: f64,
+    /// Measurement form, segment gate, re-centring, which observations become features.
+    pub(crate) config: EkfConfig,
+    /// `χ²(d, new_feature_confidence)` for `d = 1, 2, 3`.
+    new_feature_thresholds: Option<[f64; 3]>,
     next_id: u64,
 }
 
@@ -67,12 +70,25 @@ impl SpMapFilter {
         }
         check_psd(&initial.cov, "initial robot covariance")?;
         let prr = additive_to_perturbation(&initial.mean, &initial.cov);
+        let new_feature_thresholds = match config.new_feature_confidence {
+            None => None,
+            Some(c) => {
+                let q = |d: f64| {
+                    chi2_quantile(d, c).map_err(|_| EstimatorError::Config {
+                        what: "new_feature_confidence",
+                        value: c.to_string(),
+                        why: "must be in (0, 1)",
+                    })
+                };
+                Some([q(1.0)?, q(2.0)?, q(3.0)?])
+            }
+        };
         Ok(Self {
             robot: initial.mean,
             elements: Vec::new(),
             p: Mat::from_fn(3, 3, |i, j| prr[(i, j)]),
-            form: config.measurement,
-            overlap_margin: config.segment_overlap_margin,
+            config: *config,
+            new_feature_thresholds,
             next_id: 0,
         })
     }
@@ -119,7 +135,7 @@ impl SpMapFilter {
 
     /// Checks the estimates and the covariance rows `rows` (the ones a step changed; the
     /// others were finite before it) for non-finite values.
-    fn check_finite(
+    pub(crate) fn check_finite(
         &self,
         step: &'static str,
         rows: std::ops::Range<usize>,
@@ -132,7 +148,7 @@ impl SpMapFilter {
     }
 
     /// Mirrors the lower triangle onto the upper one after averaging: exact symmetry.
-    fn symmetrize(&mut self) {
+    pub(crate) fn symmetrize(&mut self) {
         let n = self.dim();
         for j in 0..n {
             for i in j + 1..n {
@@ -179,7 +195,7 @@ impl SpMapFilter {
         e: usize,
     ) -> Result<MeasurementLinearization, EstimatorError> {
         let el = &self.elements[e];
-        linearize_pairing(self.form, &self.robot, obs, &el.estimate, el.kind)
+        linearize_pairing(self.config.measurement, &self.robot, obs, &el.estimate, el.kind)
     }
 
     /// `S = H_x P H_xᵀ + noise` of one linearised pairing with element `e`.
@@ -319,18 +335,61 @@ impl SpMapFilter {
         Ok((nis, m))
     }
 
-    /// The geometric update of a paired segment: its extent grows to cover the observed
-    /// segment's endpoints (projected on the map segment).
-    fn extend(&mut self, e: usize, obs: &Observation) {
+    /// The geometric update of a paired segment (paper Fig. 9, `GeometricUpdateStep`): its
+    /// extent grows to cover the observed segment's endpoints, projected on the (corrected)
+    /// map segment's line and expressed along its own frame's x axis. Extents never shrink;
+    /// the filter itself never moves a segment along its line (no perturbation there).
+    /// Returns whether the extent grew.
+    fn extend(&mut self, e: usize, obs: &Observation) -> bool {
         let robot = self.robot;
         let el = &mut self.elements[e];
         let (Some((a, b)), Some(seen)) = (el.extent, obs.segment_geometry()) else {
-            return;
+            return false;
         };
-        if let Ok(map) = Segment::new(el.estimate, a, b) {
-            let grown = map.extended_with(&seen.in_frame(&robot));
-            el.extent = Some((grown.start(), grown.end()));
+        let Ok(map) = Segment::new(el.estimate, a, b) else {
+            return false;
+        };
+        let grown = map.extended_with(&seen.in_frame(&robot));
+        el.extent = Some((grown.start(), grown.end()));
+        grown.start() < a || grown.end() > b
+    }
+
+    /// Slides segment element `e`'s frame to the middle of its extent when that is farther
+    /// than `threshold` from the origin: `x̂ ← x̂ ⊕ (t, 0, 0)`, extent shifted by `−t`, and its
+    /// perturbation `p' = J p` with `J = FeatureKind::Segment.self_binding((t, 0, 0)) =
+    /// [[1, t], [0, 1]]` applied to its covariance rows and columns (`O(N)`). Returns whether
+    /// it moved.
+    pub(crate) fn recenter(&mut self, e: usize, threshold: f64) -> Result<bool, EstimatorError> {
+        let el = self.elements[e];
+        let Some((a, b)) = el.extent else {
+            return Ok(false);
+        };
+        let t = 0.5 * (a + b);
+        if el.kind != FeatureKind::Segment || t.abs() <= threshold {
+            return Ok(false);
         }
+        let slide = Pose2::new(t, 0.0, 0.0);
+        let j = FeatureKind::Segment.self_binding(&slide)?;
+        let (o, n) = (el.offset, self.dim());
+        // Rows, then columns: the diagonal block becomes J P_FF Jᵀ.
+        for c in 0..n {
+            let (p0, p1) = (self.p[(o, c)], self.p[(o + 1, c)]);
+            self.p[(o, c)] = j[(0, 0)] * p0 + j[(0, 1)] * p1;
+            self.p[(o + 1, c)] = j[(1, 0)] * p0 + j[(1, 1)] * p1;
+        }
+        for r in 0..n {
+            let (p0, p1) = (self.p[(r, o)], self.p[(r, o + 1)]);
+            self.p[(r, o)] = p0 * j[(0, 0)] + p1 * j[(0, 1)];
+            self.p[(r, o + 1)] = p0 * j[(1, 0)] + p1 * j[(1, 1)];
+        }
+        let v = 0.5 * (self.p[(o, o + 1)] + self.p[(o + 1, o)]);
+        self.p[(o, o + 1)] = v;
+        self.p[(o + 1, o)] = v;
+        let el = &mut self.elements[e];
+        el.estimate = el.estimate.compose(&slide);
+        el.extent = Some((a - t, b - t));
+        self.check_finite("re-centring", o..o + 2)?;
+        Ok(true)
     }
 
     /// Adds an observation as a new feature of the same kind (paper Eqs. 13-14):
@@ -489,8 +548,9 @@ impl SpMapFilter {
     }
 
     /// The whole update of one scan: association through `associator`, one stacked EKF
-    /// correction, the geometric update of segment extents, then new features (after a
-    /// change of base to the robot when `change_base` is set: the local EKF).
+    /// correction, the geometric update of segment extents (and re-centring), then new
+    /// features (after a change of base to the robot when `change_base` is set: the local
+    /// EKF).
     pub(crate) fn update(
         &mut self,
         observations: &[Observation],
@@ -501,8 +561,14 @@ impl SpMapFilter {
             check_observation(obs)?;
         }
         let features = self.feature_indices();
-        let hyp =
-            associator.associate(&View { filter: self, observations, features: &features })?;
+        let prr = self.block(0, 3, 0, 3);
+        let view = View {
+            filter: self,
+            observations,
+            features: &features,
+            robot_cov: perturbation_to_additive(&self.robot, &prr),
+        };
+        let hyp = associator.associate(&view)?;
         check_hypothesis(&hyp, observations.len(), features.len())?;
         let mut lins = Vec::with_capacity(hyp.num_paired());
         for pair in hyp.pairs() {
@@ -511,20 +577,72 @@ impl SpMapFilter {
         }
         let (nis, nis_dof) = self.correct(&lins)?;
         let mut report = UpdateReport { nis, nis_dof, ..UpdateReport::default() };
+        let mut grown = Vec::new();
         for pair in hyp.pairs() {
             let e = features[pair.feature];
-            self.extend(e, &observations[pair.observation]);
+            if self.extend(e, &observations[pair.observation]) {
+                grown.push(e);
+            }
             report.paired.push((pair.observation, self.elements[e].id));
         }
-        let unpaired: Vec<usize> = hyp.unpaired().collect();
-        if change_base && !unpaired.is_empty() {
+        if let Some(threshold) = self.config.recenter_distance {
+            grown.sort_unstable();
+            grown.dedup();
+            for e in grown {
+                self.recenter(e, threshold)?;
+            }
+        }
+        let (mut to_add, mut ignored) = (Vec::new(), Vec::new());
+        for i in hyp.unpaired() {
+            let obs = &observations[i];
+            let short = obs.kind == FeatureKind::Segment
+                && obs
+                    .extent
+                    .is_some_and(|(a, b)| (b - a).abs() < self.config.min_new_segment_length);
+            if short { ignored.push(i) } else { to_add.push(i) }
+        }
+        if let (Some(t), false, true) =
+            (self.new_feature_thresholds, to_add.is_empty(), hyp.num_paired() > 0)
+        {
+            // The duplicate guard, against the corrected state; only when something paired:
+            // a scan of which nothing pairs (a large odometry error, all innovations off
+            // together) adds its observations as the paper does, rather than leaving the
+            // robot blind for as long as its error stays between the two confidences.
+            let prr = self.block(0, 3, 0, 3);
+            let view = View {
+                filter: self,
+                observations,
+                features: &features,
+                robot_cov: perturbation_to_additive(&self.robot, &prr),
+            };
+            let near = |i: usize| {
+                (0..features.len()).any(|j| {
+                    view.geometric_gate(i, j)
+                        && view.innovation(i, j).is_some_and(|inn| {
+                            individual_distance(&inn)
+                                .is_some_and(|d2| d2 < t[inn.dim.clamp(1, 3) - 1])
+                        })
+                })
+            };
+            let (dup, new): (Vec<usize>, Vec<usize>) = to_add.iter().partition(|&&i| near(i));
+            ignored.extend(dup);
+            ignored.sort_unstable();
+            to_add = new;
+        }
+        if change_base && !to_add.is_empty() {
             self.change_base_to_robot()?;
             report.base_changed = true;
         }
-        for i in unpaired {
+        for i in to_add {
             report.added.push((i, self.augment(&observations[i])?));
         }
+        report.ignored = ignored;
         Ok(report)
+    }
+
+    /// The health of the full covariance (`O(N³)`).
+    pub(crate) fn health(&self) -> CovarianceHealth {
+        CovarianceHealth::of(self.p.as_ref())
     }
 
     /// The robot rows of the Kalman gain for pairing `obs` with element `e`,
@@ -588,6 +706,8 @@ struct View<'a> {
     filter: &'a SpMapFilter,
     observations: &'a [Observation],
     features: &'a [usize],
+    /// The robot's additive `(x, y, θ)` covariance in the base frame, for the gate's margin.
+    robot_cov: Matrix3<f64>,
 }
 
 impl View<'_> {
@@ -619,6 +739,11 @@ impl CompatibilityModel for View<'_> {
         }
     }
 
+    /// Segments: the observed segment, placed in the map by the robot's estimate, overlaps
+    /// the map segment's extent within `segment_overlap_margin + segment_overlap_sigmas · σ`,
+    /// `σ` the standard deviation along the map segment of the observed segment's farther
+    /// endpoint due to the robot's uncertainty (`J Σ_R Jᵀ`, `J = [uᵀ, u·(q − t_R)^⊥]`).
+    /// Other kinds: always open.
     fn geometric_gate(&self, observation: usize, feature: usize) -> bool {
         let (Some(obs), Some(&e)) =
             (self.observations.get(observation), self.features.get(feature))
@@ -626,14 +751,33 @@ impl CompatibilityModel for View<'_> {
             return false;
         };
         let el = &self.filter.elements[e];
-        match (obs.segment_geometry(), el.extent) {
-            (Some(seen), Some((a, b))) => Segment::new(el.estimate, a, b)
-                .map(|map| {
-                    map.overlaps(&seen.in_frame(&self.filter.robot), self.filter.overlap_margin)
+        let (Some(seen), Some((a, b))) = (obs.segment_geometry(), el.extent) else {
+            return true;
+        };
+        let Ok(map) = Segment::new(el.estimate, a, b) else {
+            return true;
+        };
+        let robot = &self.filter.robot;
+        let seen = seen.in_frame(robot);
+        let config = &self.filter.config;
+        let mut margin = config.segment_overlap_margin;
+        if config.segment_overlap_sigmas > 0.0 {
+            let u = map.direction();
+            let t = robot.translation();
+            let var = seen
+                .endpoints()
+                .iter()
+                .map(|q| {
+                    let lever = q - t;
+                    let j = Vector3::new(u.x, u.y, u.x * -lever.y + u.y * lever.x);
+                    (j.transpose() * self.robot_cov * j)[(0, 0)]
                 })
-                .unwrap_or(true),
-            _ => true,
+                .fold(0.0f64, f64::max);
+            if var.is_finite() {
+                margin += config.segment_overlap_sigmas * var.max(0.0).sqrt();
+            }
         }
+        map.overlaps(&seen, margin)
     }
 
     fn known_feature(&self, observation: usize) -> Option<usize> {

@@ -6,7 +6,9 @@ use segslam_association::Associator;
 use segslam_geometry::{FeatureKind, Gaussian, Observation, Pose2};
 
 use crate::filter::SpMapFilter;
-use crate::{EkfConfig, Estimator, EstimatorError, FeatureId, MapFeature, UpdateReport};
+use crate::{
+    CovarianceHealth, EkfConfig, Estimator, EstimatorError, FeatureId, MapFeature, UpdateReport,
+};
 
 /// The standard EKF-SLAM: robot and features in the world frame, one full covariance.
 ///
@@ -111,5 +113,9 @@ impl Estimator for GlobalEkf {
 
     fn num_features(&self) -> usize {
         self.filter.elements.len()
+    }
+
+    fn covariance_health(&self) -> Option<CovarianceHealth> {
+        Some(self.filter.health())
     }
 }

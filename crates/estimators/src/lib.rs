@@ -61,17 +61,25 @@ mod estimator;
 mod filter;
 mod frames;
 mod global_ekf;
+mod health;
 mod local_ekf;
 mod measurement;
+mod select;
+pub mod shape;
+mod shape_ekf;
 
-pub use config::EkfConfig;
+pub use config::{EkfConfig, RelationChoice, ShapeConfig, ShapeEkfConfig, ShapeRelation};
 pub use dead_reckoning::DeadReckoning;
 pub use error::EstimatorError;
 pub use estimator::{Estimator, FeatureId, MapFeature, StepInput, UpdateReport};
 pub use frames::{BaseChange, change_of_base};
 pub use global_ekf::GlobalEkf;
+pub use health::CovarianceHealth;
 pub use local_ekf::LocalEkf;
 pub use measurement::{
     ExplicitLinearization, MeasurementForm, MeasurementLinearization, explicit_measurement,
     linearize_pairing,
 };
+pub use select::EstimatorConfig;
+pub use shape::{RelationLinearization, ShapeConstraint, relation_constraint};
+pub use shape_ekf::ShapeEkf;

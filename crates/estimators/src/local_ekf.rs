@@ -6,7 +6,9 @@ use segslam_association::Associator;
 use segslam_geometry::{Gaussian, Observation, Pose2};
 
 use crate::filter::SpMapFilter;
-use crate::{EkfConfig, Estimator, EstimatorError, FeatureId, MapFeature, UpdateReport};
+use crate::{
+    CovarianceHealth, EkfConfig, Estimator, EstimatorError, FeatureId, MapFeature, UpdateReport,
+};
 
 /// The paper's reference estimate for the moving robot (Section 2.3.2, Fig. 5).
 ///
@@ -91,5 +93,9 @@ impl Estimator for LocalEkf {
 
     fn num_features(&self) -> usize {
         self.filter.elements.len() - 1
+    }
+
+    fn covariance_health(&self) -> Option<CovarianceHealth> {
+        Some(self.filter.health())
     }
 }

@@ -19,8 +19,8 @@ use segslam_association::{
     AssociationError, Associator, CompatibilityModel, Hypothesis, KnownCorrespondences,
 };
 use segslam_estimators::{
-    DeadReckoning, EkfConfig, Estimator, EstimatorError, FeatureId, GlobalEkf, LocalEkf,
-    MapFeature, StepInput,
+    DeadReckoning, EkfConfig, Estimator, EstimatorConfig, EstimatorError, FeatureId, GlobalEkf,
+    LocalEkf, MapFeature, ShapeEkf, ShapeEkfConfig, StepInput,
 };
 use segslam_eval::nees::{anees_band, pose_nees};
 use segslam_geometry::nalgebra::{Matrix2, Matrix3, Vector2};
@@ -54,6 +54,18 @@ fn local(g: &Gaussian<Pose2>) -> Result<Box<dyn Estimator>, EstimatorError> {
 fn local_explicit(g: &Gaussian<Pose2>) -> Result<Box<dyn Estimator>, EstimatorError> {
     Ok(Box::new(LocalEkf::new(EkfConfig::explicit(), g)?))
 }
+fn shape(g: &Gaussian<Pose2>) -> Result<Box<dyn Estimator>, EstimatorError> {
+    Ok(Box::new(ShapeEkf::new(ShapeEkfConfig::paper(), g)?))
+}
+fn by_name(name: &str, g: &Gaussian<Pose2>) -> Result<Box<dyn Estimator>, EstimatorError> {
+    EstimatorConfig::from_name(name)?.build(g)
+}
+fn ekf_by_name(g: &Gaussian<Pose2>) -> Result<Box<dyn Estimator>, EstimatorError> {
+    by_name("ekf", g)
+}
+fn ekf_shape_by_name(g: &Gaussian<Pose2>) -> Result<Box<dyn Estimator>, EstimatorError> {
+    by_name("ekf-shape", g)
+}
 
 /// Every estimator of the crate. Add a line here for a new one.
 fn estimators() -> Vec<Entry> {
@@ -63,6 +75,13 @@ fn estimators() -> Vec<Entry> {
         Entry { name: "global_ekf (explicit)", make: global_explicit, maps: true },
         Entry { name: "local_ekf", make: local, maps: true },
         Entry { name: "local_ekf (explicit)", make: local_explicit, maps: true },
+        Entry { name: "shape_ekf", make: shape, maps: true },
+        Entry { name: "`ekf` (EstimatorConfig::from_name)", make: ekf_by_name, maps: true },
+        Entry {
+            name: "`ekf-shape` (EstimatorConfig::from_name)",
+            make: ekf_shape_by_name,
+            maps: true,
+        },
     ]
 }
 

@@ -1,0 +1,222 @@
+//! Choosing an estimator by configuration: what a run configuration or a command line holds.
+
+use segslam_geometry::{Gaussian, Pose2};
+use serde::{Deserialize, Serialize};
+
+use crate::{
+    DeadReckoning, EkfConfig, Estimator, EstimatorError, GlobalEkf, LocalEkf, ShapeEkf,
+    ShapeEkfConfig,
+};
+
+/// Which estimator a run uses, with its configuration. Serialised with a `kind` tag; every
+/// other field is optional (missing fields take the [`robust`](EkfConfig::robust) and
+/// [`ShapeConfig::paper`](crate::ShapeConfig::paper) values, what
+/// [`from_name`](Self::from_name) builds):
+///
+/// ```toml
+/// [estimator]
+/// kind = "ekf-shape"
+/// ekf = { segment_overlap_margin = 0.5 }
+/// shape = { min_length = 2.0, colinear = false }
+/// ```
+///
+/// ```
+/// use segslam_estimators::{EstimatorConfig, ShapeEkfConfig};
+/// use segslam_geometry::{nalgebra::Matrix3, Gaussian, Pose2};
+///
+/// let config: EstimatorConfig = serde_json::from_str(r#"{"kind": "ekf-shape"}"#)?;
+/// assert_eq!(config, EstimatorConfig::EkfShape(ShapeEkfConfig::robust()));
+/// assert_eq!(config, EstimatorConfig::from_name("ekf-shape")?);
+/// let start = Gaussian::new(Pose2::IDENTITY, Matrix3::zeros())?;
+/// let estimator = config.build(&start)?;
+/// assert_eq!(estimator.name(), "shape_ekf");
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+#[non_exhaustive]
+pub enum EstimatorConfig {
+    /// [`DeadReckoning`]: odometry only.
+    Odometry,
+    /// [`GlobalEkf`]: the standard SPMap EKF-SLAM (Section 2.1).
+    Ekf(EkfConfig),
+    /// [`ShapeEkf`]: the standard EKF with shape constraints (Section 3.1).
+    EkfShape(ShapeEkfConfig),
+    /// [`LocalEkf`]: the reference estimate of Section 2.3.2 (change of base to the robot
+    /// before new features).
+    LocalEkf(EkfConfig),
+}
+
+impl EstimatorConfig {
+    /// The names [`from_name`](Self::from_name) accepts (the `kind` tags).
+    pub const NAMES: [&'static str; 4] = ["odometry", "ekf", "ekf-shape", "local-ekf"];
+
+    /// The estimator called `name` with its default configuration: `odometry`, `ekf`
+    /// ([`EkfConfig::robust`]), `ekf-shape` ([`ShapeEkfConfig::robust`]), `local-ekf`
+    /// ([`EkfConfig::robust`]). The paper's exact rules are [`EkfConfig::paper`] and
+    /// [`ShapeEkfConfig::paper`].
+    ///
+    /// # Errors
+    /// [`EstimatorError::Config`] for an unknown name, listing the choices.
+    pub fn from_name(name: &str) -> Result<Self, EstimatorError> {
+        Ok(match name {
+            "odometry" => Self::Odometry,
+            "ekf" => Self::Ekf(EkfConfig::robust()),
+            "ekf-shape" => Self::EkfShape(ShapeEkfConfig::robust()),
+            "local-ekf" => Self::LocalEkf(EkfConfig::robust()),
+            other => {
+                return Err(EstimatorError::Config {
+                    what: "estimator",
+                    value: other.to_owned(),
+                    why: "unknown estimator; choose one of odometry, ekf, ekf-shape, local-ekf",
+                });
+            }
+        })
+    }
+
+    /// The `kind` tag of this configuration (one of [`NAMES`](Self::NAMES)).
+    #[must_use]
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Odometry => "odometry",
+            Self::Ekf(_) => "ekf",
+            Self::EkfShape(_) => "ekf-shape",
+            Self::LocalEkf(_) => "local-ekf",
+        }
+    }
+
+    /// Checks the configuration without building anything.
+    ///
+    /// # Errors
+    /// [`EstimatorError::Config`] naming the bad field.
+    pub fn validate(&self) -> Result<(), EstimatorError> {
+        match self {
+            Self::Odometry => Ok(()),
+            Self::Ekf(c) | Self::LocalEkf(c) => c.validate(),
+            Self::EkfShape(c) => c.validate(),
+        }
+    }
+
+    /// Builds the estimator with the robot at `initial` (additive world-frame covariance).
+    ///
+    /// # Errors
+    /// [`EstimatorError::Config`] for an invalid configuration; `NonFinite` or
+    /// `NotPositiveDefinite` for a bad initial pose or covariance.
+    pub fn build(&self, initial: &Gaussian<Pose2>) -> Result<Box<dyn Estimator>, EstimatorError> {
+        Ok(match *self {
+            Self::Odometry => Box::new(DeadReckoning::new(initial)?),
+            Self::Ekf(c) => Box::new(GlobalEkf::new(c, initial)?),
+            Self::EkfShape(c) => Box::new(ShapeEkf::new(c, initial)?),
+            Self::LocalEkf(c) => Box::new(LocalEkf::new(c, initial)?),
+        })
+    }
+}
+
+impl Default for EstimatorConfig {
+    /// `ekf-shape` ([`ShapeEkfConfig::robust`]): the estimator the paper recommends for
+    /// real-time use.
+    fn default() -> Self {
+        Self::EkfShape(ShapeEkfConfig::robust())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{RelationChoice, ShapeConfig};
+    use nalgebra::Matrix3;
+
+    fn start() -> Gaussian<Pose2> {
+        Gaussian::new(Pose2::new(1.0, 2.0, 0.3), Matrix3::identity() * 1e-4).expect("valid")
+    }
+
+    #[test]
+    fn names_build_what_they_say() {
+        let expected = ["odometry", "global_ekf", "shape_ekf", "local_ekf"];
+        for (name, built_name) in EstimatorConfig::NAMES.iter().zip(expected) {
+            let c = EstimatorConfig::from_name(name).expect("known");
+            assert_eq!(c.name(), *name);
+            let e = c.build(&start()).expect("builds");
+            assert_eq!(e.name(), built_name);
+            assert_eq!(e.robot().mean, start().mean);
+            let back: EstimatorConfig =
+                serde_json::from_str(&serde_json::to_string(&c).expect("ser")).expect("de");
+            assert_eq!(back, c);
+        }
+        let e = EstimatorConfig::from_name("fastslam").expect_err("unknown");
+        assert!(e.to_string().contains("ekf-shape"), "{e}");
+    }
+
+    #[test]
+    fn kind_tagged_with_optional_fields_and_typos_refused() {
+        let c: EstimatorConfig =
+            serde_json::from_str(r#"{"kind": "ekf", "segment_overlap_margin": 0.8}"#).expect("ok");
+        assert_eq!(
+            c,
+            EstimatorConfig::Ekf(EkfConfig { segment_overlap_margin: 0.8, ..EkfConfig::robust() })
+        );
+        let c: EstimatorConfig = serde_json::from_str(
+            r#"{"kind": "ekf-shape", "shape": {"colinear": false, "choice": "minimum-distance"}}"#,
+        )
+        .expect("ok");
+        let want = ShapeEkfConfig {
+            shape: ShapeConfig {
+                colinear: false,
+                choice: RelationChoice::MinimumDistance,
+                ..ShapeConfig::paper()
+            },
+            ..ShapeEkfConfig::robust()
+        };
+        assert_eq!(c, EstimatorConfig::EkfShape(want));
+        let c: EstimatorConfig =
+            serde_json::from_str(r#"{"kind": "local-ekf", "recenter_distance": null}"#)
+                .expect("ok");
+        assert_eq!(
+            c,
+            EstimatorConfig::LocalEkf(EkfConfig { recenter_distance: None, ..EkfConfig::robust() })
+        );
+        // The paper's rule, spelt out.
+        let c: EstimatorConfig =
+            serde_json::from_str(r#"{"kind": "ekf", "new_feature_confidence": null}"#).expect("ok");
+        assert_eq!(c, EstimatorConfig::Ekf(EkfConfig::paper()));
+        assert!(
+            serde_json::from_str::<EstimatorConfig>(r#"{"kind": "ekf", "margin": 1}"#).is_err()
+        );
+        assert!(
+            serde_json::from_str::<EstimatorConfig>(
+                r#"{"kind": "ekf-shape", "shape": {"len": 1}}"#
+            )
+            .is_err()
+        );
+        assert!(serde_json::from_str::<EstimatorConfig>(r#"{"kind": "ukf"}"#).is_err());
+        assert_eq!(
+            serde_json::from_str::<EstimatorConfig>(r#"{"kind": "odometry"}"#).expect("ok"),
+            EstimatorConfig::Odometry
+        );
+    }
+
+    #[test]
+    fn invalid_configurations_are_refused_when_built() {
+        let bad = EstimatorConfig::EkfShape(ShapeEkfConfig {
+            shape: ShapeConfig { confidence: 1.5, ..ShapeConfig::paper() },
+            ..ShapeEkfConfig::paper()
+        });
+        assert!(matches!(
+            bad.build(&start()),
+            Err(EstimatorError::Config { what: "shape.confidence", .. })
+        ));
+        assert!(bad.validate().is_err());
+        let bad =
+            EstimatorConfig::Ekf(EkfConfig { recenter_distance: Some(0.0), ..EkfConfig::paper() });
+        assert!(matches!(
+            bad.build(&start()),
+            Err(EstimatorError::Config { what: "recenter_distance", .. })
+        ));
+        let bad = EstimatorConfig::LocalEkf(EkfConfig {
+            segment_overlap_sigmas: -1.0,
+            ..EkfConfig::paper()
+        });
+        assert!(bad.validate().is_err());
+        assert!(EstimatorConfig::default().validate().is_ok());
+    }
+}
