@@ -1,13 +1,21 @@
 //! Benchmarks of the estimators' per-step operations at growing map sizes: the baseline the
 //! fast-core issue improves on. `estimators/<estimator>/<operation>/<number of features>`.
+//!
+//! - `global_ekf/update_one_pairing`, `update_ten_pairings`, `predict`, and
+//!   `local_ekf/change_of_base_and_add`: on a map of oriented points;
+//! - `shape_ekf/add_and_constrain`: one new segment added to a map of `n` wall segments
+//!   (3 m, at multiples of 90°) and related to them: the nearest-neighbour search over the
+//!   `n` walls and three relations, then the perfect update (`O(N²)`); against
+//!   `global_ekf/add_segment`, the same update without shape constraints.
 
+use std::f64::consts::{FRAC_PI_2, TAU};
 use std::hint::black_box;
 
 use criterion::{BatchSize, BenchmarkId, criterion_main};
-use nalgebra::Matrix3;
+use nalgebra::{Matrix2, Matrix3};
 use segslam_association::KnownCorrespondences;
-use segslam_estimators::{EkfConfig, Estimator, GlobalEkf, LocalEkf};
-use segslam_geometry::{Gaussian, Observation, Pose2};
+use segslam_estimators::{EkfConfig, Estimator, GlobalEkf, LocalEkf, ShapeEkf, ShapeEkfConfig};
+use segslam_geometry::{Gaussian, Observation, Pose2, Segment};
 
 /// Oriented points on a circle around the robot, labelled `0..n`.
 fn observations(n: usize) -> Vec<Observation> {
@@ -17,6 +25,20 @@ fn observations(n: usize) -> Vec<Observation> {
             let a = i as f64 * std::f64::consts::TAU / n as f64;
             let p = Pose2::new(5.0 * a.cos(), 5.0 * a.sin(), a);
             Observation::oriented_point(&p, &r).expect("valid").with_id(i as u64)
+        })
+        .collect()
+}
+
+/// `n` wall segments of 3 m around the robot, at 0° or 90°, labelled `0..n`.
+fn walls(n: usize) -> Vec<Observation> {
+    let r = Matrix2::new(1e-4, 0.0, 0.0, 4e-5);
+    (0..n)
+        .map(|i| {
+            let a = i as f64 * TAU / n as f64;
+            let radius = 4.0 + (i % 7) as f64;
+            let frame = Pose2::new(radius * a.cos(), radius * a.sin(), (i % 2) as f64 * FRAC_PI_2);
+            let seg = Segment::new(frame, -1.5, 1.5).expect("segment");
+            Observation::segment(&seg, &r).expect("valid").with_id(i as u64)
         })
         .collect()
 }
@@ -67,6 +89,34 @@ fn benches() {
             let new = [Observation { id: Some(10_000), ..obs[0] }];
             b.iter_batched_ref(
                 || local.clone(),
+                |e| e.update(black_box(&new), &KnownCorrespondences).expect("update"),
+                BatchSize::LargeInput,
+            )
+        });
+        group.finish();
+        // Shape constraints: one new wall, nearly parallel to half the map.
+        let map = walls(n);
+        let shape = mapped(ShapeEkf::new(ShapeEkfConfig::paper(), &start).expect("ekf"), &map);
+        let plain = mapped(GlobalEkf::new(EkfConfig::paper(), &start).expect("ekf"), &map);
+        let seg = Segment::new(Pose2::new(2.0, 0.5, 0.003), -0.5, 0.5).expect("segment");
+        let new = [Observation::segment(&seg, &Matrix2::new(1e-4, 0.0, 0.0, 4e-5))
+            .expect("valid")
+            .with_id(1_000_000)];
+        let constrained = shape.clone().update(&new, &KnownCorrespondences).expect("update");
+        assert_eq!(constrained.constraints.len(), 1, "the new wall is related to one wall");
+        let mut group = c.benchmark_group("estimators/shape_ekf");
+        group.bench_with_input(BenchmarkId::new("add_and_constrain", n), &n, |b, _| {
+            b.iter_batched_ref(
+                || shape.clone(),
+                |e| e.update(black_box(&new), &KnownCorrespondences).expect("update"),
+                BatchSize::LargeInput,
+            )
+        });
+        group.finish();
+        let mut group = c.benchmark_group("estimators/global_ekf");
+        group.bench_with_input(BenchmarkId::new("add_segment", n), &n, |b, _| {
+            b.iter_batched_ref(
+                || plain.clone(),
                 |e| e.update(black_box(&new), &KnownCorrespondences).expect("update"),
                 BatchSize::LargeInput,
             )

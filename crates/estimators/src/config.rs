@@ -44,6 +44,14 @@ pub struct EkfConfig {
     /// of a wall seen in two pieces unpaired: without the guard each becomes a second copy
     /// of a mapped wall. `None`: every unpaired observation is added (the paper, Eq. 13).
     pub new_feature_confidence: Option<f64>,
+    /// Model noise of segments, `[σ_y (m), σ_θ (rad)]`, added to every observed segment's
+    /// covariance (`R ← R + diag(σ_y², σ_θ²)`): a map segment is a straight line and a real
+    /// wall is not quite, so an observation of part of it disagrees with the map by more than
+    /// its fit error (which the extraction propagates from the beam noise alone, 2 mm and a
+    /// few hundredths of a degree for a long wall). `[0, 0]` in simulation, where walls are
+    /// exact lines. On the first 1500 scans of intel, JCBB at 99.9 %, `[0.02, 0.5°]` maps
+    /// 176 segments where `[0, 0]` maps 757 (`docs/architecture.md`, estimators).
+    pub segment_model_noise: [f64; 2],
 }
 
 impl EkfConfig {
@@ -60,6 +68,7 @@ impl EkfConfig {
             recenter_distance: Some(1.0),
             min_new_segment_length: 0.0,
             new_feature_confidence: None,
+            segment_model_noise: [0.0, 0.0],
         }
     }
 
@@ -87,6 +96,8 @@ impl EkfConfig {
         non_negative("segment_overlap_margin", self.segment_overlap_margin)?;
         non_negative("segment_overlap_sigmas", self.segment_overlap_sigmas)?;
         non_negative("min_new_segment_length", self.min_new_segment_length)?;
+        non_negative("segment_model_noise[0]", self.segment_model_noise[0])?;
+        non_negative("segment_model_noise[1]", self.segment_model_noise[1])?;
         if let Some(c) = self.new_feature_confidence
             && !(c > 0.0 && c < 1.0)
         {

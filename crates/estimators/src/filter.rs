@@ -560,6 +560,24 @@ impl SpMapFilter {
         for obs in observations {
             check_observation(obs)?;
         }
+        let [sy, st] = self.config.segment_model_noise;
+        let inflated: Vec<Observation>;
+        let observations = if sy > 0.0 || st > 0.0 {
+            inflated = observations
+                .iter()
+                .map(|o| {
+                    let mut o = *o;
+                    if o.kind == FeatureKind::Segment {
+                        o.cov[(0, 0)] += sy * sy;
+                        o.cov[(1, 1)] += st * st;
+                    }
+                    o
+                })
+                .collect();
+            &inflated[..]
+        } else {
+            observations
+        };
         let features = self.feature_indices();
         let prr = self.block(0, 3, 0, 3);
         let view = View {

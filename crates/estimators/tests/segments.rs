@@ -230,3 +230,29 @@ fn short_unpaired_segments_can_be_left_out_of_the_map() {
     assert_eq!(report.ignored, vec![1]);
     assert_eq!(ekf.num_features(), 1);
 }
+
+#[test]
+fn model_noise_is_added_to_every_observed_segment() {
+    let noise = [0.02, 0.5f64.to_radians()];
+    let config = EkfConfig { segment_model_noise: noise, ..EkfConfig::paper() };
+    let mut with = GlobalEkf::new(config, &start([1e-4, 1e-4, 1e-5])).expect("ekf");
+    let mut by_hand = GlobalEkf::new(EkfConfig::paper(), &start([1e-4, 1e-4, 1e-5])).expect("ekf");
+    let inflate = |mut o: Observation| {
+        o.cov[(0, 0)] += noise[0] * noise[0];
+        o.cov[(1, 1)] += noise[1] * noise[1];
+        o
+    };
+    let q = Matrix3::identity() * 1e-4;
+    for k in 0..3u32 {
+        let t = f64::from(k);
+        let obs = [seen(Pose2::new(0.0, 1.5 - 0.01 * t, 0.01 * t), -1.0, 1.0, 1)];
+        with.update(&obs, &KnownCorrespondences).expect("update");
+        by_hand.update(&[inflate(obs[0])], &KnownCorrespondences).expect("update");
+        with.predict(&Pose2::new(0.3, 0.0, 0.0), &q).expect("predict");
+        by_hand.predict(&Pose2::new(0.3, 0.0, 0.0), &q).expect("predict");
+    }
+    assert_eq!(with.robot(), by_hand.robot());
+    assert_eq!(with.features(), by_hand.features());
+    let bad = EkfConfig { segment_model_noise: [-0.1, 0.0], ..EkfConfig::paper() };
+    assert!(GlobalEkf::new(bad, &start([1e-4, 1e-4, 1e-5])).is_err());
+}
