@@ -6,16 +6,45 @@
 //! map in the world frame with their covariances.
 //!
 //! **Built:**
-//! - [`DeadReckoning`]: odometry only, the baseline;
+//! - [`DeadReckoning`]: odometry only, the baseline (`odometry`);
 //! - [`GlobalEkf`]: the standard SPMap EKF-SLAM of the paper's Section 2.1 (Eqs. 5-14), full
 //!   covariance in faer, the implicit pairing constraint (Eqs. 8-11) or the explicit
-//!   measurement `z = ⊖x_R ⊕ x_F` ([`MeasurementForm`]), feature deletion;
+//!   measurement `z = ⊖x_R ⊕ x_F` ([`MeasurementForm`]), the geometric update of segment
+//!   extents, feature deletion (`ekf`);
+//! - [`ShapeEkf`]: the same with shape constraints (Section 3.1, Fig. 9): new segments
+//!   related to map segments of at least 2 m (parallel, orthogonal, colinear) and the
+//!   relations applied as perfect measurements ([`shape`]) (`ekf-shape`);
 //! - [`LocalEkf`]: the paper's reference estimate of Section 2.3.2, a stochastic change of
-//!   base to the robot (Eq. 29, [`change_of_base`]) before every new feature.
+//!   base to the robot (Eq. 29, [`change_of_base`]) before every new feature (`local-ekf`).
 //!
-//! **Planned** (see `docs/architecture.md`, "Estimators"): shape constraints (Section 3.1),
-//! local map joining (3.2), robocentric mapping (3.3), the tree of transformations and its
-//! optimistic version (3.4), first-estimates Jacobians and observability-constrained EKF.
+//! [`EstimatorConfig`] builds any of them by name (`odometry`, `ekf`, `ekf-shape`,
+//! `local-ekf`) from a serde configuration, as a `Box<dyn Estimator>`; every estimator reports
+//! the [`CovarianceHealth`] of its whole state ([`Estimator::covariance_health`]).
+//!
+//! **Planned** (see `docs/architecture.md`, "Estimators"): local map joining (3.2),
+//! robocentric mapping (3.3), the tree of transformations and its optimistic version (3.4),
+//! first-estimates Jacobians and observability-constrained EKF.
+//!
+//! ## Segments (Section 2.1, Fig. 9)
+//!
+//! An observed segment pairs with a map segment through the pairing constraint (the supports
+//! coincide: `y` and `θ` of the map segment in the observation's frame, modulo π); the
+//! associator sees that innovation and, as a geometric gate, whether the observed segment
+//! overlaps the map segment's extent within [`EkfConfig::segment_overlap_margin`] plus
+//! [`EkfConfig::segment_overlap_sigmas`] standard deviations of the robot's uncertainty
+//! along the segment. After the EKF correction (all pairings of a scan in one update), the
+//! **geometric update** grows each paired segment's extent to cover the observed endpoints,
+//! projected on the corrected map segment and measured along its own frame's x axis; the
+//! filter never moves a segment along itself (its perturbation is `(dy, dθ)`). A segment
+//! whose extent grew to one side is **re-centred** ([`EkfConfig::recenter_distance`]): its
+//! frame slides to the middle of the extent and its covariance rows and columns are
+//! transformed exactly (`FeatureKind::Segment.self_binding`), so that linearisations (and
+//! colinearity constraints) are evaluated where the segment is, not at a far-away origin.
+//! Unpaired observations become new features, unless the duplicate guard
+//! ([`EkfConfig::new_feature_confidence`]) finds them compatible with a mapped feature or
+//! they are shorter than [`EkfConfig::min_new_segment_length`] (reported as ignored).
+//! [`EkfConfig::segment_model_noise`] adds the model error of real, not quite straight,
+//! walls to every observed segment.
 //!
 //! ## Example
 //!
@@ -40,6 +69,12 @@
 //! assert!(ekf.robot().cov[(2, 2)] < 2.5e-5);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
+//!
+//! ## Speed
+//!
+//! `cargo bench -p segslam-benches --bench estimators` (release, one core): see
+//! `docs/architecture.md` ("Estimators: the trait and the plan") for the numbers of the
+//! shape-constraint update against the plain update at 100, 300 and 500 map segments.
 //!
 //! ## Conventions
 //!
