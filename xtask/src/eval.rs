@@ -10,8 +10,7 @@
 //!
 //! Every report is printed and written as JSON with the host, the git revision and the time.
 
-use std::path::{Path, PathBuf};
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
@@ -24,6 +23,8 @@ use segslam_io::relations::read_relations;
 use segslam_io::synth::{SyntheticOdometry, SyntheticOdometryConfig};
 use segslam_io::tum::{read_tum, write_tum};
 use serde::Serialize;
+
+use crate::report::{Provenance, provenance, write_json};
 
 /// Alignment of an ATE evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -69,44 +70,6 @@ pub(crate) struct EvalArgs {
     out_dir: PathBuf,
 }
 
-/// Where and when a report was made.
-#[derive(Debug, Serialize)]
-struct Provenance {
-    tool: &'static str,
-    command: String,
-    git_revision: String,
-    host: String,
-    unix_time: u64,
-}
-
-fn provenance() -> Provenance {
-    let git = std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-        .unwrap_or_else(|| "unknown".into());
-    let dirty = std::process::Command::new("git")
-        .args(["status", "--porcelain", "--untracked-files=no"])
-        .output()
-        .ok()
-        .is_some_and(|o| !o.stdout.is_empty());
-    let host = std::fs::read_to_string("/etc/hostname")
-        .ok()
-        .map(|h| h.trim().to_string())
-        .filter(|h| !h.is_empty())
-        .or_else(|| std::env::var("HOSTNAME").ok())
-        .unwrap_or_else(|| "unknown".into());
-    Provenance {
-        tool: "cargo xtask eval",
-        command: std::env::args().skip(1).collect::<Vec<_>>().join(" "),
-        git_revision: if dirty { format!("{git}+dirty") } else { git },
-        host,
-        unix_time: SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_secs()),
-    }
-}
-
 #[derive(Debug, Serialize)]
 struct TrajectoryReport {
     provenance: Provenance,
@@ -116,14 +79,6 @@ struct TrajectoryReport {
     relations: Option<RelationsReport>,
     reference_file: Option<PathBuf>,
     ate: Option<AteReport>,
-}
-
-fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    let text = serde_json::to_string_pretty(value)?;
-    std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))
 }
 
 fn print_ate(ate: &AteReport) {
@@ -197,7 +152,7 @@ pub(crate) fn run(args: &EvalArgs) -> Result<()> {
         trajectory_path.with_file_name(format!("{}.eval.json", stem.unwrap_or_default()))
     });
     let report = TrajectoryReport {
-        provenance: provenance(),
+        provenance: provenance("cargo xtask eval"),
         trajectory: trajectory_path.clone(),
         num_poses: trajectory.len(),
         relations_file: args.relations.clone(),
@@ -344,7 +299,7 @@ fn dead_reckoning(args: &EvalArgs) -> Result<()> {
     }
     let out = args.out.clone().unwrap_or_else(|| args.out_dir.join("report.json"));
     let report = DeadReckoningReport {
-        provenance: provenance(),
+        provenance: provenance("cargo xtask eval"),
         data_root: root,
         tolerance: args.tolerance,
         datasets: rows,

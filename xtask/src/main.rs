@@ -6,9 +6,13 @@
 //!
 //! `cargo xtask` with no arguments lists the tasks and says which are built.
 
+mod demo;
 mod eval;
+mod mapplot;
 mod plot;
+mod report;
 mod reproduce;
+mod run;
 mod sim;
 
 use anyhow::Result;
@@ -29,7 +33,7 @@ enum Task {
     /// print the summary and write the outputs (no data needed).
     Demo,
     /// Run SLAM on a dataset, a log file or a simulated world.
-    Run,
+    Run(Box<run::RunArgs>),
     /// Reproduce the paper's Section 2 figures (inconsistency study).
     Reproduce(reproduce::ReproduceArgs),
     /// Simulate a built-in world and write a CARMEN log with ground truth.
@@ -40,13 +44,8 @@ enum Task {
 
 impl Task {
     /// Every task with whether it is built yet and, if not, the issue that builds it.
-    const ALL: &'static [(&'static str, Option<&'static str>)] = &[
-        ("demo", Some("issue 7: segment SLAM end to end")),
-        ("run", Some("issue 7: segment SLAM end to end")),
-        ("reproduce", None),
-        ("sim", None),
-        ("eval", None),
-    ];
+    const ALL: &'static [(&'static str, Option<&'static str>)] =
+        &[("demo", None), ("run", None), ("reproduce", None), ("sim", None), ("eval", None)];
 }
 
 fn list_tasks() {
@@ -59,17 +58,6 @@ fn list_tasks() {
     }
 }
 
-fn not_built(name: &str) -> Result<()> {
-    let issue = Task::ALL
-        .iter()
-        .find(|(n, _)| *n == name)
-        .and_then(|(_, pending)| *pending)
-        .unwrap_or("a later issue");
-    println!("`cargo xtask {name}` is not built yet ({issue}).\n");
-    list_tasks();
-    Ok(())
-}
-
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.task {
@@ -77,16 +65,8 @@ fn main() -> Result<()> {
             list_tasks();
             Ok(())
         }
-        Some(Task::Demo) => {
-            println!(
-                "The demo (simulated `loop` world, EKF-SLAM with shape constraints) is not built \
-                 yet: it lands with issue 7. Only the geometry crate is built so far; run the \
-                 tests with `cargo test --workspace`.\n"
-            );
-            list_tasks();
-            Ok(())
-        }
-        Some(Task::Run) => not_built("run"),
+        Some(Task::Demo) => demo::run(),
+        Some(Task::Run(args)) => run::run(&args),
         Some(Task::Reproduce(args)) => reproduce::run(&args),
         Some(Task::Sim(args)) => sim::run(&args),
         Some(Task::Eval(args)) => eval::run(&args),

@@ -1,0 +1,254 @@
+//! The configuration of a run ([`RunConfig`], serde, TOML) and its presets.
+
+use segslam_association::{AssociatorConfig, JcbbConfig};
+use segslam_extraction::ExtractionConfig;
+use segslam_geometry::OdometryNoise;
+use serde::{Deserialize, Serialize};
+
+use crate::source::CarmenOdometry;
+use crate::{EstimatorChoice, PipelineError};
+
+/// How odometry is read and how uncertain it is.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OdometryModel {
+    /// The noise of one odometry message's increment ([`OdometryNoise::covariance`]); the
+    /// increments between two scans are composed with first-order propagation (see
+    /// [`crate::odometry`]).
+    pub noise: OdometryNoise,
+    /// Which odometry of a CARMEN log to use.
+    #[serde(default)]
+    pub carmen: CarmenOdometry,
+}
+
+/// When a scan updates the map. Every scan predicts (so that every scan has a pose in the
+/// trajectory); a scan updates (extraction, association, correction, new features) when the
+/// odometry travelled at least `min_distance` **or** turned at least `min_rotation` since
+/// the last update, and always at the first scan. Both 0: every scan updates.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UpdatePolicy {
+    /// Distance travelled since the last update (m, odometry path length).
+    pub min_distance: f64,
+    /// Rotation since the last update (rad, sum of absolute rotations).
+    pub min_rotation: f64,
+}
+
+impl UpdatePolicy {
+    /// Every scan updates.
+    #[must_use]
+    pub const fn every_scan() -> Self {
+        Self { min_distance: 0.0, min_rotation: 0.0 }
+    }
+}
+
+/// Everything a run needs besides its source: extraction, association, estimator, odometry
+/// noise and the update policy. Serialised as TOML by [`to_toml`](Self::to_toml) (every
+/// field written out) and read by [`from_toml`](Self::from_toml) (unknown fields refused).
+///
+/// Presets: [`simulator`](Self::simulator) for `segslam-sim` logs,
+/// [`real`](Self::real) for every real dataset (one preset for all: no per-dataset tuning).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// The preset this configuration started from (informative).
+    pub preset: String,
+    /// Standard deviations `(x, y, θ)` (m, m, rad) of the robot's initial pose (0: the map
+    /// frame is the robot's frame at the first scan).
+    pub initial_std: [f64; 3],
+    /// Segment extraction; absent: the preset for the scanner's beam count,
+    /// [`ExtractionConfig::for_beam_count`], chosen at the first scan.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub extraction: Option<ExtractionConfig>,
+    /// Odometry.
+    pub odometry: OdometryModel,
+    /// When scans update the map.
+    pub update: UpdatePolicy,
+    /// Data association.
+    pub association: AssociatorConfig,
+    /// The estimator (see [`crate::select`]).
+    pub estimator: EstimatorChoice,
+}
+
+impl RunConfig {
+    /// For the simulator's logs (`segslam-sim`, `LogConfig::standard`): the odometry noise
+    /// the simulator draws (`OdometryConfig::calibrated`: 10 % of the distance along the
+    /// motion, 5 % across, 0.05 rad/m and 5 % of the rotation in heading, floor `1e-8`, per
+    /// 20 Hz message), so that the filter's odometry model is the true one; every scan updates;
+    /// JCBB with the paper's configuration; the standard EKF; extraction by beam count.
+    #[must_use]
+    pub fn simulator() -> Self {
+        Self {
+            preset: "simulator".into(),
+            initial_std: [0.0; 3],
+            extraction: None,
+            odometry: OdometryModel {
+                noise: segslam_sim::OdometryConfig::calibrated().noise,
+                carmen: CarmenOdometry::Auto,
+            },
+            update: UpdatePolicy::every_scan(),
+            association: AssociatorConfig::Jcbb(JcbbConfig::paper()),
+            estimator: EstimatorChoice::default(),
+        }
+    }
+
+    /// For every real dataset (intel, mit-csail, aces, fr079, fr-clinic, Belgioioso with
+    /// synthetic odometry): chosen on intel and mit-csail only (see `docs/results.md` once
+    /// the experiments are in). Odometry noise per message: 5 % of the distance along the
+    /// motion, 2 % across, 2°/m and 5 % of the rotation in heading, a floor of
+    /// `(1 mm)², (1 mm)², (0.05°)²`; an update after 5 cm or 2° of motion (a robot standing
+    /// still does not re-observe the same walls many times over with correlated errors);
+    /// JCBB with the paper's configuration; the standard EKF; extraction by beam count.
+    #[must_use]
+    pub fn real() -> Self {
+        Self {
+            preset: "real".into(),
+            initial_std: [0.0; 3],
+            extraction: None,
+            odometry: OdometryModel {
+                noise: OdometryNoise {
+                    distance_fraction: 0.05,
+                    lateral_fraction: 0.02,
+                    heading_per_meter: 2f64.to_radians(),
+                    heading_fraction: 0.05,
+                    floor: [1e-6, 1e-6, 0.05f64.to_radians().powi(2)],
+                },
+                carmen: CarmenOdometry::Auto,
+            },
+            update: UpdatePolicy { min_distance: 0.05, min_rotation: 2f64.to_radians() },
+            association: AssociatorConfig::Jcbb(JcbbConfig::paper()),
+            estimator: EstimatorChoice::default(),
+        }
+    }
+
+    /// The preset called `name` (`simulator` or `real`).
+    ///
+    /// # Errors
+    /// [`PipelineError::Config`] for another name.
+    pub fn preset(name: &str) -> Result<Self, PipelineError> {
+        match name {
+            "simulator" => Ok(Self::simulator()),
+            "real" => Ok(Self::real()),
+            other => Err(PipelineError::Config {
+                what: "preset",
+                value: other.into(),
+                why: "choose simulator or real",
+            }),
+        }
+    }
+
+    /// Checks every part (the associator and the extraction are built, then dropped).
+    ///
+    /// # Errors
+    /// [`PipelineError::Config`] naming the bad field, or the component's own error.
+    pub fn validate(&self) -> Result<(), PipelineError> {
+        for (i, s) in self.initial_std.iter().enumerate() {
+            if !(s.is_finite() && *s >= 0.0) {
+                return Err(PipelineError::Config {
+                    what: ["initial_std x", "initial_std y", "initial_std theta"][i],
+                    value: s.to_string(),
+                    why: "must be finite and non-negative",
+                });
+            }
+        }
+        if let Some(e) = &self.extraction {
+            e.validate()?;
+        }
+        self.odometry.noise.validate().map_err(|e| PipelineError::Config {
+            what: "odometry.noise",
+            value: e.to_string(),
+            why: "every parameter must be finite and non-negative",
+        })?;
+        for (what, v) in [
+            ("update.min_distance", self.update.min_distance),
+            ("update.min_rotation", self.update.min_rotation),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(PipelineError::Config {
+                    what,
+                    value: v.to_string(),
+                    why: "must be finite and non-negative",
+                });
+            }
+        }
+        self.association.build()?;
+        self.estimator.validate()
+    }
+
+    /// Reads a configuration from TOML and validates it.
+    ///
+    /// # Errors
+    /// [`PipelineError::ConfigParse`] with the parser's message (line, field); the errors of
+    /// [`validate`](Self::validate).
+    pub fn from_toml(text: &str) -> Result<Self, PipelineError> {
+        let config: Self =
+            toml::from_str(text).map_err(|e| PipelineError::ConfigParse(e.to_string()))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The configuration as TOML (every field written out).
+    ///
+    /// # Errors
+    /// [`PipelineError::ConfigParse`] if a value cannot be written (a non-finite number).
+    pub fn to_toml(&self) -> Result<String, PipelineError> {
+        toml::to_string(self).map_err(|e| PipelineError::ConfigParse(e.to_string()))
+    }
+}
+
+impl Default for RunConfig {
+    /// [`RunConfig::simulator`].
+    fn default() -> Self {
+        Self::simulator()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use segslam_association::NnConfig;
+
+    #[test]
+    fn presets_are_valid_and_round_trip_through_toml() {
+        for config in [RunConfig::simulator(), RunConfig::real()] {
+            config.validate().expect("valid preset");
+            let text = config.to_toml().expect("writes");
+            let back = RunConfig::from_toml(&text).unwrap_or_else(|e| panic!("{e}\n{text}"));
+            assert_eq!(back, config, "{text}");
+            assert_eq!(RunConfig::preset(&config.preset).expect("named"), config);
+        }
+        let mut with_extraction = RunConfig::real();
+        with_extraction.extraction = Some(ExtractionConfig::for_180_beams());
+        with_extraction.association = AssociatorConfig::Nn(NnConfig::paper());
+        with_extraction.estimator = EstimatorChoice::Odometry;
+        let text = with_extraction.to_toml().expect("writes");
+        assert_eq!(RunConfig::from_toml(&text).expect("reads"), with_extraction);
+        assert!(RunConfig::preset("indoor").is_err());
+    }
+
+    #[test]
+    fn bad_configurations_say_what_is_wrong() {
+        let text = RunConfig::simulator().to_toml().expect("writes");
+        let typo = text.replace("min_distance", "min_distanse");
+        let e = RunConfig::from_toml(&typo).expect_err("unknown field");
+        assert!(e.to_string().contains("min_distanse"), "{e}");
+        let negative = text.replace("min_rotation = 0.0", "min_rotation = -1.0");
+        assert!(matches!(
+            RunConfig::from_toml(&negative),
+            Err(PipelineError::Config { what: "update.min_rotation", .. })
+        ));
+        let mut c = RunConfig::simulator();
+        c.initial_std[2] = f64::NAN;
+        assert!(matches!(
+            c.validate(),
+            Err(PipelineError::Config { what: "initial_std theta", .. })
+        ));
+        let mut c = RunConfig::simulator();
+        c.odometry.noise.distance_fraction = -0.1;
+        assert!(matches!(c.validate(), Err(PipelineError::Config { what: "odometry.noise", .. })));
+        let mut c = RunConfig::simulator();
+        c.association =
+            AssociatorConfig::Jcbb(JcbbConfig { node_budget: 0, ..JcbbConfig::paper() });
+        assert!(matches!(c.validate(), Err(PipelineError::Association(_))));
+    }
+}

@@ -1,0 +1,587 @@
+//! The SLAM loop of the paper's Fig. 9 / Fig. 12 pseudocode.
+//!
+//! ```text
+//! for each scan (with the odometry integrated since the previous one):
+//!     predict(increment, Q)                   EKFPredictionStep(d)
+//!     if the robot moved enough (UpdatePolicy):
+//!         S = extract(scan)                   ExtractSegments(L)
+//!         update(S, associator)               JointCompatibilityDataAssociation, EKFUpdateStep,
+//!                                             GeometricUpdateStep, add N, constrain
+//!     record the pose, timings and counts; call the hooks
+//! ```
+//!
+//! Association, the correction, the geometric update of the extents, new features and (for
+//! the estimators that have them) shape constraints all happen inside
+//! [`Estimator::update`]; the loop only decides when, times each part and records.
+
+use std::collections::{HashMap, VecDeque};
+use std::time::Instant;
+
+use nalgebra::{Matrix3, Vector2};
+use segslam_association::Associator;
+use segslam_estimators::{Estimator, FeatureId, MapFeature, UpdateReport};
+use segslam_eval::nees::pose_nees;
+use segslam_extraction::{BeamLabel, Extraction, ExtractionConfig, Extractor};
+use segslam_geometry::{Gaussian, Observation, Pose2};
+use serde::{Deserialize, Serialize};
+
+use crate::health::{CovarianceHealth, covariance_health};
+use crate::odometry::{OdometryIntegrator, OdometryStats, ScanStep};
+use crate::source::{Source, SourceEvent, SourceInfo, SourceScan};
+use crate::{PipelineError, RunConfig, build_estimator};
+
+/// What happened at one scan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    /// Index of the scan in the run (0-based).
+    pub index: usize,
+    /// The scan's timestamp (s).
+    pub timestamp: f64,
+    /// Whether the scan updated the map (see [`crate::UpdatePolicy`]).
+    pub updated: bool,
+    /// Segments extracted (0 without an update).
+    pub observations: usize,
+    /// Observations paired with map features.
+    pub paired: usize,
+    /// Observations added as new features.
+    pub added: usize,
+    /// Joint normalised innovation squared of the pairings, and its degrees of freedom.
+    pub nis: f64,
+    /// Degrees of freedom of [`nis`](Self::nis).
+    pub nis_dof: usize,
+    /// Map features after the step.
+    pub features: usize,
+    /// Dimension of the estimator's state after the step.
+    pub state_dim: usize,
+    /// The estimated robot pose `world_from_robot`.
+    pub robot: Pose2,
+    /// Its additive covariance.
+    pub robot_cov: Matrix3<f64>,
+    /// The odometry pose at the scan (odometry frame), if the source has odometry.
+    pub odometry_pose: Option<Pose2>,
+    /// The odometry increment since the previous scan (robot frame).
+    pub increment: Option<Pose2>,
+    /// The reference pose (ground truth, corrected poses), if the source has one.
+    pub reference: Option<Pose2>,
+    /// NEES of the robot pose against the reference (paper Eq. 30; 3 dof), when both the
+    /// reference and a positive definite covariance exist.
+    pub nees: Option<f64>,
+    /// Observations with a true wall label (simulated sources).
+    pub labelled: usize,
+    /// Pairings of a labelled observation with a feature created from another wall line.
+    pub mismatched: usize,
+    /// Labelled observations added as new features although a feature of their wall line
+    /// already covered at least 0.2 m of the same part of the wall (placed with the
+    /// reference pose): a missed pairing, e.g. a loop not closed.
+    pub missed: usize,
+    /// Time of the prediction (ms).
+    pub predict_ms: f64,
+    /// Time of the extraction (ms).
+    pub extract_ms: f64,
+    /// Time of association, correction, geometric update, new features and constraints
+    /// (`Estimator::update`, ms).
+    pub update_ms: f64,
+    /// Time of the whole step, hooks excluded (ms).
+    pub step_ms: f64,
+}
+
+/// What a hook sees after each step.
+#[derive(Clone, Copy)]
+pub struct StepView<'a> {
+    /// The step's record.
+    pub record: &'a StepRecord,
+    /// The scan (with its reference and labels).
+    pub scan: &'a SourceScan,
+    /// The observations extracted (empty without an update).
+    pub observations: &'a [Observation],
+    /// The estimator's report (without an update: `None`).
+    pub report: Option<&'a UpdateReport>,
+    /// The estimator after the step.
+    pub estimator: &'a dyn Estimator,
+    /// What the source holds.
+    pub info: &'a SourceInfo,
+}
+
+/// Called after every step, for progress bars and recording. Any
+/// `FnMut(&StepView) -> Result<(), String>` is a hook.
+pub trait StepHook {
+    /// A short name, for errors.
+    fn name(&self) -> &str {
+        "hook"
+    }
+
+    /// Called after every step.
+    ///
+    /// # Errors
+    /// Whatever the hook reports, in words; it stops the run.
+    fn on_step(&mut self, view: &StepView<'_>) -> Result<(), String>;
+}
+
+impl<F: FnMut(&StepView<'_>) -> Result<(), String>> StepHook for F {
+    fn on_step(&mut self, view: &StepView<'_>) -> Result<(), String> {
+        self(view)
+    }
+}
+
+/// Why a run stopped before the end of its source.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StopReason {
+    /// Index of the failed step (the scan count at the failure).
+    pub step: usize,
+    /// The failing scan's timestamp (s), if the failure was at a scan.
+    pub timestamp: Option<f64>,
+    /// The error, printed.
+    pub error: String,
+}
+
+/// Limits of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct RunOptions {
+    /// Stop after this many scans.
+    pub max_scans: Option<usize>,
+}
+
+/// The result of [`Slam::run`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunResult {
+    /// What the source held.
+    pub info: SourceInfo,
+    /// The estimator's name (the configuration's, e.g. `ekf`).
+    pub estimator: String,
+    /// The associator's name.
+    pub associator: String,
+    /// One record per scan.
+    pub records: Vec<StepRecord>,
+    /// The map at the end.
+    pub features: Vec<MapFeature>,
+    /// The estimator's state dimension at the end.
+    pub state_dim: usize,
+    /// Covariance health at the end (see [`crate::health`]).
+    pub health: Option<CovarianceHealth>,
+    /// Why the run stopped early, if it did.
+    pub stopped: Option<StopReason>,
+    /// What the odometry integrator saw.
+    pub odometry: OdometryStats,
+    /// The extraction configuration used (chosen at the first scan when the run
+    /// configuration leaves it open).
+    pub extraction: Option<ExtractionConfig>,
+    /// Wall time of the run, hooks and source reading included (s).
+    pub wall_s: f64,
+}
+
+/// The SLAM loop: one estimator, one associator, one extractor, fed scan by scan.
+pub struct Slam {
+    config: RunConfig,
+    associator: Box<dyn Associator>,
+    extractor: Option<Extractor>,
+    estimator: Option<Box<dyn Estimator>>,
+    travel: (f64, f64),
+    records: Vec<StepRecord>,
+    /// What the truth says about each map feature (simulated sources), for the pairing
+    /// checks.
+    truth: TruthTracker,
+}
+
+impl std::fmt::Debug for Slam {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Slam")
+            .field("estimator", &self.config.estimator.name())
+            .field("associator", &self.associator.name())
+            .field("steps", &self.records.len())
+            .finish_non_exhaustive()
+    }
+}
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}
+
+/// Minimum overlap (m) along the true wall of a new feature with an existing feature of the
+/// same wall line for the new feature to count as a missed pairing.
+const MISSED_OVERLAP: f64 = 0.2;
+
+/// The true wall line of each map feature and the part of it (an interval along the line,
+/// from the observations placed with the reference pose) the feature has covered.
+#[derive(Debug, Default)]
+struct TruthTracker {
+    /// Per wall line: an origin and a direction for its coordinate.
+    lines: HashMap<u64, (Vector2<f64>, Vector2<f64>)>,
+    /// Per feature: its wall line and covered interval (if the reference was known).
+    features: HashMap<FeatureId, (u64, Option<(f64, f64)>)>,
+}
+
+impl TruthTracker {
+    /// The interval a labelled observation covers on its true wall line.
+    fn interval(
+        &mut self,
+        obs: &Observation,
+        label: u64,
+        truth: Option<Pose2>,
+    ) -> Option<(f64, f64)> {
+        let truth = truth?;
+        let seen = obs.segment_geometry()?;
+        let [a, b] = seen.endpoints().map(|p| truth.transform_point(&p));
+        let (origin, dir) = *self.lines.entry(label).or_insert_with(|| {
+            let d = b - a;
+            (a, if d.norm() > 0.0 { d / d.norm() } else { Vector2::new(1.0, 0.0) })
+        });
+        let (ta, tb) = (dir.dot(&(a - origin)), dir.dot(&(b - origin)));
+        Some((ta.min(tb), ta.max(tb)))
+    }
+
+    /// Counts the pairings with a feature of another wall line, and the new features that
+    /// overlap an existing feature of their own wall line by [`MISSED_OVERLAP`]; then
+    /// records the new features and grows the paired ones.
+    fn check(
+        &mut self,
+        observations: &[Observation],
+        report: &UpdateReport,
+        truth: Option<Pose2>,
+    ) -> (usize, usize) {
+        let (mut mismatched, mut missed) = (0, 0);
+        for &(i, f) in &report.paired {
+            let Some(label) = observations[i].id else { continue };
+            let seen = self.interval(&observations[i], label, truth);
+            match self.features.get_mut(&f) {
+                Some((l, _)) if *l != label => mismatched += 1,
+                Some((_, covered)) => {
+                    if let Some((a, b)) = seen {
+                        *covered = Some(covered.map_or((a, b), |(c, d)| (c.min(a), d.max(b))));
+                    }
+                }
+                None => {}
+            }
+        }
+        let mut added = Vec::new();
+        for &(i, f) in &report.added {
+            let Some(label) = observations[i].id else { continue };
+            let seen = self.interval(&observations[i], label, truth);
+            if let Some((a, b)) = seen
+                && self.features.values().any(|(l, c)| {
+                    *l == label && c.is_some_and(|(c, d)| b.min(d) - a.max(c) >= MISSED_OVERLAP)
+                })
+            {
+                missed += 1;
+            }
+            added.push((f, (label, seen)));
+        }
+        self.features.extend(added);
+        (mismatched, missed)
+    }
+}
+
+/// The most common wall label among the beams of each extracted segment (at least half of
+/// its beams), or `None`.
+fn observation_labels(extraction: &Extraction, beam_labels: &[Option<u64>]) -> Vec<Option<u64>> {
+    let n = extraction.segments.len();
+    let mut counts: Vec<HashMap<u64, usize>> = vec![HashMap::new(); n];
+    let mut totals = vec![0usize; n];
+    for (beam, label) in extraction.diagnostics.labels.iter().enumerate() {
+        if let BeamLabel::Segment(k) = label
+            && *k < n
+        {
+            totals[*k] += 1;
+            if let Some(Some(l)) = beam_labels.get(beam) {
+                *counts[*k].entry(*l).or_insert(0) += 1;
+            }
+        }
+    }
+    counts
+        .iter()
+        .zip(&totals)
+        .map(|(c, &total)| {
+            // Deterministic: the largest count, ties to the smaller label.
+            let best = c.iter().max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(a.0)))?;
+            (2 * best.1 >= total && total > 0).then_some(*best.0)
+        })
+        .collect()
+}
+
+impl Slam {
+    /// A loop for `config`, validated; the estimator is built at the first scan, at the
+    /// odometry pose of that scan.
+    ///
+    /// # Errors
+    /// The configuration's errors ([`RunConfig::validate`]), and the estimator's
+    /// ([`PipelineError::NotBuiltYet`] for an estimator that does not exist yet).
+    pub fn new(config: RunConfig) -> Result<Self, PipelineError> {
+        config.validate()?;
+        let associator = config.association.build()?;
+        // Fail now, not at the first scan, for an estimator that cannot be built.
+        build_estimator(
+            &config.estimator,
+            &Gaussian { mean: Pose2::IDENTITY, cov: Matrix3::zeros() },
+        )?;
+        let extractor = config.extraction.map(Extractor::new).transpose()?;
+        Ok(Self {
+            config,
+            associator,
+            extractor,
+            estimator: None,
+            travel: (0.0, 0.0),
+            records: Vec::new(),
+            truth: TruthTracker::default(),
+        })
+    }
+
+    /// The configuration.
+    #[must_use]
+    pub fn config(&self) -> &RunConfig {
+        &self.config
+    }
+
+    /// The estimator, once the first scan has created it.
+    #[must_use]
+    pub fn estimator(&self) -> Option<&dyn Estimator> {
+        self.estimator.as_deref()
+    }
+
+    /// The records of the steps so far.
+    #[must_use]
+    pub fn records(&self) -> &[StepRecord] {
+        &self.records
+    }
+
+    /// One step: predict with the step's increment, then (if the robot moved enough)
+    /// extract, associate and update. Calls `hooks` with the result.
+    ///
+    /// # Errors
+    /// [`PipelineError::Step`] wrapping the estimator's error; [`PipelineError::Hook`] when a
+    /// hook fails.
+    pub fn step(
+        &mut self,
+        step: &ScanStep,
+        info: &SourceInfo,
+        hooks: &mut [&mut dyn StepHook],
+    ) -> Result<(), PipelineError> {
+        let index = self.records.len();
+        let timestamp = step.scan.scan.timestamp;
+        let wrap = |error: PipelineError| PipelineError::Step {
+            step: index,
+            timestamp,
+            error: Box::new(error),
+        };
+        let (record, observations, report) = self.process(step).map_err(wrap)?;
+        self.records.push(record);
+        let (Some(record), Some(estimator)) = (self.records.last(), self.estimator.as_deref())
+        else {
+            return Ok(());
+        };
+        let view = StepView {
+            record,
+            scan: &step.scan,
+            observations: &observations,
+            report: report.as_ref(),
+            estimator,
+            info,
+        };
+        for hook in hooks.iter_mut() {
+            hook.on_step(&view)
+                .map_err(|why| PipelineError::Hook { hook: hook.name().to_string(), why })?;
+        }
+        Ok(())
+    }
+
+    #[allow(clippy::type_complexity)] // reason: a private triple, named at its one use
+    fn process(
+        &mut self,
+        step: &ScanStep,
+    ) -> Result<(StepRecord, Vec<Observation>, Option<UpdateReport>), PipelineError> {
+        let start = Instant::now();
+        let scan = &step.scan;
+        let first = self.estimator.is_none();
+        let t_predict = Instant::now();
+        if first {
+            let [sx, sy, st] = self.config.initial_std;
+            let initial = Gaussian::new(
+                step.odometry_pose.unwrap_or(Pose2::IDENTITY),
+                Matrix3::from_diagonal(&[sx * sx, sy * sy, st * st].into()),
+            )
+            .map_err(|e| PipelineError::Config {
+                what: "initial pose",
+                value: e.to_string(),
+                why: "the odometry pose at the first scan must be finite",
+            })?;
+            self.estimator = Some(build_estimator(&self.config.estimator, &initial)?);
+        }
+        let Some(estimator) = self.estimator.as_deref_mut() else {
+            return Err(PipelineError::Config {
+                what: "estimator",
+                value: self.config.estimator.name().into(),
+                why: "could not be built",
+            });
+        };
+        if let Some(inc) = &step.increment {
+            estimator.predict(&inc.mean, &inc.cov)?;
+            self.travel.0 += inc.distance;
+            self.travel.1 += inc.rotation;
+        }
+        let predict_ms = ms(t_predict);
+        let policy = self.config.update;
+        let update =
+            first || self.travel.0 >= policy.min_distance || self.travel.1 >= policy.min_rotation;
+        let (mut extract_ms, mut update_ms) = (0.0, 0.0);
+        let mut observations = Vec::new();
+        let mut report = None;
+        let (mut labelled, mut mismatched, mut missed) = (0, 0, 0);
+        if update {
+            self.travel = (0.0, 0.0);
+            let t_extract = Instant::now();
+            if self.extractor.is_none() {
+                let config = ExtractionConfig::for_beam_count(scan.scan.len());
+                self.extractor = Some(Extractor::new(config)?);
+            }
+            let Some(extractor) = &self.extractor else {
+                return Err(PipelineError::Config {
+                    what: "extraction",
+                    value: scan.scan.len().to_string(),
+                    why: "no extractor for this beam count",
+                });
+            };
+            let extraction = extractor.extract(&scan.scan);
+            observations = extraction.observations();
+            if let Some(beams) = &scan.beam_labels {
+                for (obs, label) in
+                    observations.iter_mut().zip(observation_labels(&extraction, beams))
+                {
+                    obs.id = label;
+                }
+            }
+            extract_ms = ms(t_extract);
+            let t_update = Instant::now();
+            let r = estimator.update(&observations, self.associator.as_ref())?;
+            update_ms = ms(t_update);
+            if scan.beam_labels.is_some() {
+                labelled = observations.iter().filter(|o| o.id.is_some()).count();
+                (mismatched, missed) = self.truth.check(&observations, &r, scan.reference);
+            }
+            report = Some(r);
+        }
+        let robot = estimator.robot();
+        let nees = scan.reference.and_then(|truth| pose_nees(&robot, &truth).ok());
+        let record = StepRecord {
+            index: self.records.len(),
+            timestamp: scan.scan.timestamp,
+            updated: update,
+            observations: observations.len(),
+            paired: report.as_ref().map_or(0, |r| r.paired.len()),
+            added: report.as_ref().map_or(0, |r| r.added.len()),
+            nis: report.as_ref().map_or(0.0, |r| r.nis),
+            nis_dof: report.as_ref().map_or(0, |r| r.nis_dof),
+            features: estimator.num_features(),
+            state_dim: estimator.state_dim(),
+            robot: robot.mean,
+            robot_cov: robot.cov,
+            odometry_pose: step.odometry_pose,
+            increment: step.increment.map(|i| i.mean),
+            reference: scan.reference,
+            nees,
+            labelled,
+            mismatched,
+            missed,
+            predict_ms,
+            extract_ms,
+            update_ms,
+            step_ms: ms(start),
+        };
+        Ok((record, observations, report))
+    }
+
+    /// Runs the loop over `source` to its end (or `options.max_scans`), calling `hooks` after
+    /// every step. A step that fails (bad source data, an estimator error) stops the run and
+    /// is reported in [`RunResult::stopped`], with the records up to it.
+    ///
+    /// # Errors
+    /// [`PipelineError::Hook`] when a hook fails; [`PipelineError::Config`] for a bad odometry
+    /// noise model.
+    pub fn run(
+        &mut self,
+        source: Source,
+        options: &RunOptions,
+        hooks: &mut [&mut dyn StepHook],
+    ) -> Result<RunResult, PipelineError> {
+        let start = Instant::now();
+        let info = source.info().clone();
+        let mut integrator = OdometryIntegrator::new(
+            self.config.odometry.noise,
+            info.odometry != crate::source::OdometryOrigin::None,
+            info.name.clone(),
+        )?;
+        let limit = options.max_scans.unwrap_or(usize::MAX);
+        let mut ready: VecDeque<ScanStep> = VecDeque::new();
+        let mut stopped = None;
+        let mut source = source;
+        let mut ended = false;
+        'run: while self.records.len() < limit {
+            while let Some(step) = ready.pop_front() {
+                if self.records.len() >= limit {
+                    break 'run;
+                }
+                match self.step(&step, &info, hooks) {
+                    Ok(()) => {}
+                    Err(e @ PipelineError::Hook { .. }) => return Err(e),
+                    Err(e) => {
+                        stopped = Some(StopReason {
+                            step: self.records.len(),
+                            timestamp: Some(step.scan.scan.timestamp),
+                            error: e.to_string(),
+                        });
+                        break 'run;
+                    }
+                }
+            }
+            if ended {
+                break;
+            }
+            match source.next() {
+                Some(Ok(SourceEvent::Odometry(o))) => {
+                    if let Err(e) = integrator.push_odometry(&o, &mut ready) {
+                        stopped = Some(StopReason {
+                            step: self.records.len(),
+                            timestamp: None,
+                            error: e.to_string(),
+                        });
+                        break;
+                    }
+                }
+                Some(Ok(SourceEvent::Scan(s))) => integrator.push_scan(s, &mut ready),
+                Some(Err(e)) => {
+                    stopped = Some(StopReason {
+                        step: self.records.len(),
+                        timestamp: None,
+                        error: e.to_string(),
+                    });
+                    break;
+                }
+                None => {
+                    integrator.finish(&mut ready);
+                    ended = true;
+                }
+            }
+        }
+        if stopped.is_none()
+            && let Some(e) = self.estimator.as_deref_mut()
+            && let Err(err) = e.finish()
+        {
+            stopped = Some(StopReason {
+                step: self.records.len(),
+                timestamp: None,
+                error: format!("estimator finish: {err}"),
+            });
+        }
+        let estimator = self.estimator.as_deref();
+        Ok(RunResult {
+            info,
+            estimator: self.config.estimator.name().to_string(),
+            associator: self.associator.name().to_string(),
+            records: self.records.clone(),
+            features: estimator.map(|e| e.features()).unwrap_or_default(),
+            state_dim: estimator.map_or(0, |e| e.state_dim()),
+            health: estimator.map(covariance_health),
+            stopped,
+            odometry: integrator.stats(),
+            extraction: self.extractor.as_ref().map(|e| *e.config()),
+            wall_s: start.elapsed().as_secs_f64(),
+        })
+    }
+}

@@ -1,0 +1,461 @@
+//! Sources of timed scans and odometry: CARMEN logs and MCAP runs (read by `segslam-io`),
+//! simulated logs (in memory, from `segslam-sim`), and logs with synthetic odometry
+//! (Belgioioso).
+//!
+//! A [`Source`] is a stream of [`SourceEvent`]s in time order, with a [`SourceInfo`] that
+//! says what it holds. Scans carry what the source knows beyond the sensor data: a reference
+//! pose (simulated truth, or the corrected poses of a SLAM output) and, for simulated logs,
+//! the true wall behind every beam ([`SourceScan::beam_labels`]), from which the loop labels
+//! each observation so that pairings can be checked.
+
+use segslam_eval::{StampedPose, TimeIndex};
+use segslam_geometry::{LaserScan, Odometry, OdometryReading, Pose2, angle_diff};
+use segslam_io::carmen::{CarmenLog, CarmenRecord};
+use segslam_io::synth::SyntheticOdometry;
+use segslam_sim::{SimulatedLog, World};
+use serde::{Deserialize, Serialize};
+
+use crate::PipelineError;
+
+/// A scan as a source hands it out.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SourceScan {
+    /// The scan (sensor frame, `robot_from_sensor` set).
+    pub scan: LaserScan,
+    /// The reference pose `world_from_robot` at the scan, when the source knows it
+    /// ([`SourceInfo::reference`] says what it is).
+    pub reference: Option<Pose2>,
+    /// For each beam, the identity of the true wall line it hit (simulated logs: colinear
+    /// wall pieces share one identity, see [`line_labels`]).
+    pub beam_labels: Option<Vec<Option<u64>>>,
+}
+
+/// One message of a source.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SourceEvent {
+    /// An odometry reading.
+    Odometry(Odometry),
+    /// A laser scan.
+    Scan(SourceScan),
+}
+
+impl SourceEvent {
+    /// The message's timestamp (s).
+    #[must_use]
+    pub fn timestamp(&self) -> f64 {
+        match self {
+            Self::Odometry(o) => o.timestamp,
+            Self::Scan(s) => s.scan.timestamp,
+        }
+    }
+}
+
+/// Where a source's odometry comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OdometryOrigin {
+    /// Odometry messages of their own (CARMEN `ODOM` lines, MCAP odometry), interpolated at
+    /// the scan timestamps.
+    Messages,
+    /// The odometry pose embedded in each laser line (FLASER, ROBOTLASER1).
+    Embedded,
+    /// The simulator's odometry messages.
+    Simulated,
+    /// Odometry synthesised from corrected poses with seeded noise (Belgioioso).
+    Synthetic,
+    /// None: the robot is taken to stand still.
+    None,
+}
+
+/// What a source's reference poses are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReferenceKind {
+    /// Ground truth (simulation).
+    GroundTruth,
+    /// The poses of another SLAM solution (Belgioioso's corrected log): a reference, not
+    /// the truth.
+    CorrectedPoses,
+}
+
+/// Which odometry of a CARMEN log to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CarmenOdometry {
+    /// `ODOM` lines when the log has any, otherwise the poses embedded in the laser lines.
+    #[default]
+    Auto,
+    /// The `ODOM` lines, interpolated at the scan timestamps.
+    OdomLines,
+    /// The poses embedded in the laser lines.
+    Embedded,
+}
+
+/// What a source holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SourceInfo {
+    /// Its name (dataset, world or file stem).
+    pub name: String,
+    /// What kind of source it is (`carmen`, `mcap`, `simulator`, `synthetic-odometry`,
+    /// `events`).
+    pub kind: String,
+    /// Number of scans, when known in advance.
+    pub num_scans: Option<usize>,
+    /// First and last scan timestamps (s), when known in advance.
+    pub scan_time_span: Option<(f64, f64)>,
+    /// Where the odometry comes from.
+    pub odometry: OdometryOrigin,
+    /// What the scans' reference poses are, if they have any.
+    pub reference: Option<ReferenceKind>,
+    /// Whether scans carry beam labels (the true walls).
+    pub beam_labels: bool,
+}
+
+impl SourceInfo {
+    /// The duration covered by the scans (s), 0 when unknown.
+    #[must_use]
+    pub fn log_duration(&self) -> f64 {
+        self.scan_time_span.map_or(0.0, |(a, b)| (b - a).max(0.0))
+    }
+}
+
+type Events = Box<dyn Iterator<Item = Result<SourceEvent, PipelineError>> + Send>;
+
+/// A stream of timed scans and odometry (see the module docs).
+pub struct Source {
+    info: SourceInfo,
+    events: Events,
+}
+
+impl std::fmt::Debug for Source {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Source").field("info", &self.info).finish_non_exhaustive()
+    }
+}
+
+impl Iterator for Source {
+    type Item = Result<SourceEvent, PipelineError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        self.events.next()
+    }
+}
+
+fn span(ts: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
+    ts.fold(None, |acc, t| match acc {
+        None => Some((t, t)),
+        Some((a, b)) => Some((a.min(t), b.max(t))),
+    })
+}
+
+impl Source {
+    /// What the source holds.
+    #[must_use]
+    pub fn info(&self) -> &SourceInfo {
+        &self.info
+    }
+
+    /// A source over events already in memory (in time order).
+    #[must_use]
+    pub fn from_events(info: SourceInfo, events: Vec<SourceEvent>) -> Self {
+        Self { info, events: Box::new(events.into_iter().map(Ok)) }
+    }
+
+    /// A CARMEN log (sorted by time by its reader), named `name`.
+    ///
+    /// # Errors
+    /// [`PipelineError::Source`] when `odometry` asks for `ODOM` lines and the log has none,
+    /// or the log has no scans.
+    pub fn carmen(
+        log: CarmenLog,
+        name: impl Into<String>,
+        odometry: CarmenOdometry,
+    ) -> Result<Self, PipelineError> {
+        let name = name.into();
+        let has_lines = log.num_odometry() > 0;
+        let origin = match (odometry, has_lines) {
+            (CarmenOdometry::Auto | CarmenOdometry::OdomLines, true) => OdometryOrigin::Messages,
+            (CarmenOdometry::OdomLines, false) => {
+                return Err(PipelineError::Source {
+                    source_name: name,
+                    why: format!(
+                        "{} has no ODOM lines; use the odometry embedded in the laser lines",
+                        log.file.display()
+                    ),
+                });
+            }
+            (CarmenOdometry::Auto | CarmenOdometry::Embedded, _) => OdometryOrigin::Embedded,
+        };
+        let num_scans = log.num_scans();
+        if num_scans == 0 {
+            return Err(PipelineError::Source {
+                source_name: name,
+                why: format!("{} has no laser scans", log.file.display()),
+            });
+        }
+        let info = SourceInfo {
+            name,
+            kind: "carmen".into(),
+            num_scans: Some(num_scans),
+            scan_time_span: log.scan_time_span(),
+            odometry: origin,
+            reference: None,
+            beam_labels: false,
+        };
+        let embedded = origin == OdometryOrigin::Embedded;
+        let events = log.records.into_iter().flat_map(move |r| {
+            let mut out = Vec::with_capacity(2);
+            match r {
+                CarmenRecord::Odometry(o) if !embedded => {
+                    out.push(Ok(SourceEvent::Odometry(o.odometry())));
+                }
+                CarmenRecord::Odometry(_) => {}
+                CarmenRecord::Scan(s) => {
+                    if embedded {
+                        out.push(Ok(SourceEvent::Odometry(s.odometry())));
+                    }
+                    out.push(Ok(SourceEvent::Scan(SourceScan {
+                        scan: s.scan,
+                        reference: None,
+                        beam_labels: None,
+                    })));
+                }
+            }
+            out
+        });
+        Ok(Self { info, events: Box::new(events) })
+    }
+
+    /// A simulated log (in memory), named after its world: the simulator's odometry
+    /// messages, the scans with their true poses as references and their beams labelled
+    /// with the true wall lines.
+    #[must_use]
+    pub fn simulated(log: SimulatedLog) -> Self {
+        let lines = line_labels(&log.world);
+        let info = SourceInfo {
+            name: log.world.name().to_string(),
+            kind: "simulator".into(),
+            num_scans: Some(log.scans.len()),
+            scan_time_span: span(log.scans.iter().map(|s| s.scan.timestamp)),
+            odometry: OdometryOrigin::Simulated,
+            reference: Some(ReferenceKind::GroundTruth),
+            beam_labels: true,
+        };
+        // Odometry messages and scans merged by time; a scan's odometry message (same
+        // timestamp) goes first.
+        let mut events: Vec<(f64, u8, SourceEvent)> =
+            log.odometry.into_iter().map(|o| (o.timestamp, 0, SourceEvent::Odometry(o))).collect();
+        events.extend(log.scans.into_iter().map(|s| {
+            let labels = s.hits.iter().map(|h| h.and_then(|i| lines.get(i).copied())).collect();
+            (
+                s.scan.timestamp,
+                1,
+                SourceEvent::Scan(SourceScan {
+                    scan: s.scan,
+                    reference: Some(s.world_from_robot),
+                    beam_labels: Some(labels),
+                }),
+            )
+        }));
+        events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        Self::from_events(info, events.into_iter().map(|(_, _, e)| e).collect())
+    }
+
+    /// Scans with synthetic odometry ([`segslam_io::synth`], Belgioioso): each scan's noisy
+    /// odometry pose as an odometry message at its timestamp, and its corrected pose as the
+    /// reference.
+    #[must_use]
+    pub fn synthetic(run: SyntheticOdometry, name: impl Into<String>) -> Self {
+        let info = SourceInfo {
+            name: name.into(),
+            kind: "synthetic-odometry".into(),
+            num_scans: Some(run.steps.len()),
+            scan_time_span: span(run.steps.iter().map(|s| s.scan.timestamp)),
+            odometry: OdometryOrigin::Synthetic,
+            reference: Some(ReferenceKind::CorrectedPoses),
+            beam_labels: false,
+        };
+        let events = run.steps.into_iter().flat_map(|s| {
+            [
+                Ok(SourceEvent::Odometry(Odometry {
+                    timestamp: s.scan.timestamp,
+                    reading: OdometryReading::Pose(s.odometry_pose),
+                })),
+                Ok(SourceEvent::Scan(SourceScan {
+                    scan: s.scan,
+                    reference: Some(s.reference),
+                    beam_labels: None,
+                })),
+            ]
+        });
+        Self { info, events: Box::new(events) }
+    }
+
+    /// An MCAP run ([`segslam_io::mcap::McapRun`]): its scans (the exact channel, or the first
+    /// `foxglove.LaserScan` topic), its odometry, and its reference poses (`/segslam/reference`)
+    /// matched to the scans by timestamp (within 1 µs).
+    ///
+    /// # Errors
+    /// [`PipelineError::Source`] for a run without scans; [`PipelineError::Eval`] for a
+    /// non-finite reference pose.
+    pub fn mcap(
+        run: segslam_io::mcap::McapRun,
+        name: impl Into<String>,
+    ) -> Result<Self, PipelineError> {
+        let name = name.into();
+        let scans = run.any_scans().to_vec();
+        if scans.is_empty() {
+            return Err(PipelineError::Source {
+                source_name: name,
+                why: "the MCAP file has no laser scans (segslam.LaserScan or foxglove.LaserScan)"
+                    .into(),
+            });
+        }
+        let has_odometry = !run.odometry.is_empty();
+        let reference: Vec<StampedPose> = run.reference.iter().map(|p| p.stamped).collect();
+        let info = SourceInfo {
+            name,
+            kind: "mcap".into(),
+            num_scans: Some(scans.len()),
+            scan_time_span: span(scans.iter().map(|s| s.timestamp)),
+            odometry: if has_odometry { OdometryOrigin::Messages } else { OdometryOrigin::None },
+            reference: None,
+            beam_labels: false,
+        };
+        let mut events: Vec<(f64, u8, SourceEvent)> =
+            run.odometry.into_iter().map(|o| (o.timestamp, 0, SourceEvent::Odometry(o))).collect();
+        events.extend(scans.into_iter().map(|scan| {
+            (
+                scan.timestamp,
+                1,
+                SourceEvent::Scan(SourceScan { scan, reference: None, beam_labels: None }),
+            )
+        }));
+        events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let source = Self::from_events(info, events.into_iter().map(|(_, _, e)| e).collect());
+        if reference.is_empty() {
+            Ok(source)
+        } else {
+            source.with_reference(&reference, 1e-6, ReferenceKind::GroundTruth)
+        }
+    }
+
+    /// The same source with reference poses taken from `reference` (e.g. a simulated log's
+    /// `<log>.truth.tum`), matched to each scan by the nearest timestamp within `tolerance`
+    /// (s). Scans that already have a reference keep it.
+    ///
+    /// # Errors
+    /// [`PipelineError::Eval`] for a non-finite reference pose.
+    pub fn with_reference(
+        self,
+        reference: &[StampedPose],
+        tolerance: f64,
+        kind: ReferenceKind,
+    ) -> Result<Self, PipelineError> {
+        let index = TimeIndex::new(reference)?;
+        let poses: Vec<Pose2> = reference.iter().map(|p| p.pose).collect();
+        let Self { mut info, events } = self;
+        info.reference = Some(kind);
+        let events = events.map(move |e| {
+            e.map(|e| match e {
+                SourceEvent::Scan(mut s) if s.reference.is_none() => {
+                    s.reference = index.nearest(s.scan.timestamp, tolerance).map(|i| poses[i]);
+                    SourceEvent::Scan(s)
+                }
+                other => other,
+            })
+        });
+        Ok(Self { info, events: Box::new(events) })
+    }
+}
+
+/// A label for every segment of a world: colinear pieces (the pieces of one wall between
+/// its doors) share one label, the identity of their supporting line. Labels are numbered
+/// in order of first appearance.
+#[must_use]
+pub fn line_labels(world: &World) -> Vec<u64> {
+    // A line as (direction angle mod π, signed offset of the origin along its normal).
+    let key = |s: &segslam_sim::WorldSegment| {
+        let f = s.segment.frame();
+        let mut theta = f.theta.rem_euclid(std::f64::consts::PI);
+        if theta >= std::f64::consts::PI - 1e-9 {
+            theta = 0.0;
+        }
+        let normal = (-theta.sin(), theta.cos());
+        (theta, normal.0 * f.x + normal.1 * f.y)
+    };
+    let mut lines: Vec<(f64, f64)> = Vec::new();
+    world
+        .segments()
+        .iter()
+        .map(|s| {
+            let (theta, offset) = key(s);
+            let found = lines
+                .iter()
+                .position(|&(t, o)| angle_diff(t, theta).abs() < 1e-6 && (o - offset).abs() < 1e-6);
+            let label = match found {
+                Some(k) => k as u64,
+                None => {
+                    lines.push((theta, offset));
+                    (lines.len() - 1) as u64
+                }
+            };
+            label
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use segslam_sim::{LogConfig, simulate_log, worlds};
+
+    #[test]
+    fn colinear_wall_pieces_share_a_label() {
+        let world = worlds::builtin("corridor").expect("built-in");
+        let labels = line_labels(&world);
+        assert_eq!(labels.len(), world.segments().len());
+        let distinct: std::collections::BTreeSet<u64> = labels.iter().copied().collect();
+        assert!(distinct.len() < labels.len(), "doors split walls into colinear pieces");
+        for (i, a) in world.segments().iter().enumerate() {
+            for (j, b) in world.segments().iter().enumerate() {
+                if labels[i] == labels[j] {
+                    // Same line: parallel, and b's midpoint on a's line.
+                    let d = a.segment.offset_of(&b.segment.midpoint());
+                    assert!(d.abs() < 1e-6, "{i} {j}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_simulated_source_merges_odometry_and_scans_in_time_order() {
+        let world = worlds::builtin("office").expect("built-in");
+        let mut config = LogConfig::standard(3);
+        config.scan_every = 40;
+        let log = simulate_log(&world, &config).expect("simulates");
+        let (n_scans, n_odom) = (log.scans.len(), log.odometry.len());
+        let source = Source::simulated(log);
+        assert_eq!(source.info().num_scans, Some(n_scans));
+        assert_eq!(source.info().reference, Some(ReferenceKind::GroundTruth));
+        let events: Vec<SourceEvent> = source.map(|e| e.expect("ok")).collect();
+        assert_eq!(events.len(), n_scans + n_odom);
+        assert!(events.windows(2).all(|w| w[0].timestamp() <= w[1].timestamp()));
+        let SourceEvent::Odometry(_) = &events[0] else { panic!("odometry first") };
+        let scans: Vec<&SourceScan> = events
+            .iter()
+            .filter_map(|e| match e {
+                SourceEvent::Scan(s) => Some(s),
+                SourceEvent::Odometry(_) => None,
+            })
+            .collect();
+        for s in scans {
+            let labels = s.beam_labels.as_ref().expect("labels");
+            assert_eq!(labels.len(), s.scan.len());
+            for (r, l) in s.scan.ranges.iter().zip(labels) {
+                assert_eq!(s.scan.is_valid_range(*r), l.is_some());
+            }
+            assert!(s.reference.is_some());
+        }
+    }
+}

@@ -1,0 +1,57 @@
+//! `cargo xtask demo`: the README's main job, needing no data. Simulates the `loop` world
+//! (seed 1, 361-beam laser, calibrated odometry), runs EKF-SLAM with shape constraints and
+//! JCBB on it, prints the summary and writes every output of `cargo xtask run` under
+//! `target/segslam/demo/`.
+//!
+//! Shape constraints (`ekf-shape`) live in the estimators crate; until they are built the
+//! demo says so and runs the standard EKF (`ekf`) instead.
+
+use std::time::Instant;
+
+use anyhow::Result;
+use segslam_geometry::{Gaussian, Pose2};
+use segslam_pipeline::{EstimatorChoice, PipelineError, build_estimator};
+
+use crate::report::workspace_target;
+use crate::run::{Outputs, RunArgs, check_finished, execute, prepare, print_summary};
+
+/// Runs `cargo xtask demo`.
+pub(crate) fn run() -> Result<()> {
+    let start = Instant::now();
+    let mut args = RunArgs::sim("loop");
+    args.seed = Some(1);
+    let wanted = EstimatorChoice::from_name("ekf-shape")?;
+    let zero = Gaussian { mean: Pose2::IDENTITY, cov: nalgebra::Matrix3::zeros() };
+    let estimator = match build_estimator(&wanted, &zero) {
+        Ok(_) => "ekf-shape",
+        Err(PipelineError::NotBuiltYet { what, why }) => {
+            println!(
+                "NOTE: {what} is not built yet ({why}).\n      The demo runs the standard EKF \
+                 (`ekf`) instead; it will switch to `ekf-shape` when it lands.\n"
+            );
+            "ekf"
+        }
+        Err(e) => return Err(e.into()),
+    };
+    args.estimator = Some(estimator.into());
+    let prepared = prepare(&args)?;
+    println!(
+        "segslam demo: EKF-SLAM with wall segments (SPMap) on the simulated `loop` world, \
+         {estimator} + JCBB"
+    );
+    for n in &prepared.notes {
+        println!("{n}");
+    }
+    let out = workspace_target("demo");
+    let outputs =
+        Outputs { mcap: true, plots: true, progress: true, map_every: 20, max_scans: None };
+    let finished = execute(prepared, outputs, &out)?;
+    print_summary(&finished);
+    println!(
+        "\nOpen {} for the map, {} in Foxglove for the run. Demo wall time {:.1} s.",
+        out.join("map.png").display(),
+        out.join("run.mcap").display(),
+        start.elapsed().as_secs_f64()
+    );
+    check_finished(&finished)
+}
