@@ -8,6 +8,53 @@ use serde::{Deserialize, Serialize};
 use crate::source::CarmenOdometry;
 use crate::{EstimatorChoice, PipelineError};
 
+/// How segments are extracted: a full configuration, or the preset for the scanner's beam
+/// count ([`ExtractionConfig::for_beam_count`], chosen at the first scan) with a few
+/// overrides, so that one run configuration serves scanners of 180, 361 and 720 beams.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExtractionSettings {
+    /// A full configuration (the overrides below are then ignored).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub config: Option<ExtractionConfig>,
+    /// The beam preset's `range_sigma` (m) replaced.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub range_sigma: Option<f64>,
+    /// The beam preset's `bearing_sigma` (rad) replaced.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bearing_sigma: Option<f64>,
+    /// The beam preset's `max_range` (m) set.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_range: Option<f64>,
+    /// The beam preset's `min_length` (m) replaced.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_length: Option<f64>,
+}
+
+impl ExtractionSettings {
+    /// The configuration for a scanner of `num_beams` beams.
+    #[must_use]
+    pub fn resolve(&self, num_beams: usize) -> ExtractionConfig {
+        if let Some(c) = self.config {
+            return c;
+        }
+        let mut c = ExtractionConfig::for_beam_count(num_beams);
+        if let Some(v) = self.range_sigma {
+            c.range_sigma = v;
+        }
+        if let Some(v) = self.bearing_sigma {
+            c.bearing_sigma = v;
+        }
+        if let Some(v) = self.max_range {
+            c.max_range = Some(v);
+        }
+        if let Some(v) = self.min_length {
+            c.min_length = v;
+        }
+        c
+    }
+}
+
 /// How odometry is read and how uncertain it is.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -56,10 +103,9 @@ pub struct RunConfig {
     /// Standard deviations `(x, y, θ)` (m, m, rad) of the robot's initial pose (0: the map
     /// frame is the robot's frame at the first scan).
     pub initial_std: [f64; 3],
-    /// Segment extraction; absent: the preset for the scanner's beam count,
-    /// [`ExtractionConfig::for_beam_count`], chosen at the first scan.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub extraction: Option<ExtractionConfig>,
+    /// Segment extraction.
+    #[serde(default)]
+    pub extraction: ExtractionSettings,
     /// Odometry.
     pub odometry: OdometryModel,
     /// When scans update the map.
@@ -81,7 +127,7 @@ impl RunConfig {
         Self {
             preset: "simulator".into(),
             initial_std: [0.0; 3],
-            extraction: None,
+            extraction: ExtractionSettings::default(),
             odometry: OdometryModel {
                 noise: segslam_sim::OdometryConfig::calibrated().noise,
                 carmen: CarmenOdometry::Auto,
@@ -104,7 +150,7 @@ impl RunConfig {
         Self {
             preset: "real".into(),
             initial_std: [0.0; 3],
-            extraction: None,
+            extraction: ExtractionSettings::default(),
             odometry: OdometryModel {
                 noise: OdometryNoise {
                     distance_fraction: 0.05,
@@ -151,8 +197,8 @@ impl RunConfig {
                 });
             }
         }
-        if let Some(e) = &self.extraction {
-            e.validate()?;
+        for beams in [180, 361, 720] {
+            self.extraction.resolve(beams).validate()?;
         }
         self.odometry.noise.validate().map_err(|e| PipelineError::Config {
             what: "odometry.noise",
@@ -218,7 +264,7 @@ mod tests {
             assert_eq!(RunConfig::preset(&config.preset).expect("named"), config);
         }
         let mut with_extraction = RunConfig::real();
-        with_extraction.extraction = Some(ExtractionConfig::for_180_beams());
+        with_extraction.extraction.config = Some(ExtractionConfig::for_180_beams());
         with_extraction.association = AssociatorConfig::Nn(NnConfig::paper());
         with_extraction.estimator = EstimatorChoice::Odometry;
         let text = with_extraction.to_toml().expect("writes");
@@ -237,6 +283,9 @@ mod tests {
             RunConfig::from_toml(&negative),
             Err(PipelineError::Config { what: "update.min_rotation", .. })
         ));
+        let mut c = RunConfig::simulator();
+        c.extraction.range_sigma = Some(0.0);
+        assert!(matches!(c.validate(), Err(PipelineError::Extraction(_))));
         let mut c = RunConfig::simulator();
         c.initial_std[2] = f64::NAN;
         assert!(matches!(

@@ -60,7 +60,7 @@ mod slam;
 pub mod source;
 pub mod summary;
 
-pub use config::{OdometryModel, RunConfig, UpdatePolicy};
+pub use config::{ExtractionSettings, OdometryModel, RunConfig, UpdatePolicy};
 pub use error::PipelineError;
 pub use health::{CovarianceHealth, covariance_health};
 pub use odometry::{Increment, OdometryIntegrator, OdometryStats, ScanStep};

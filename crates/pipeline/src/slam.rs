@@ -312,7 +312,7 @@ impl Slam {
             &config.estimator,
             &Gaussian { mean: Pose2::IDENTITY, cov: Matrix3::zeros() },
         )?;
-        let extractor = config.extraction.map(Extractor::new).transpose()?;
+        let extractor = config.extraction.config.map(Extractor::new).transpose()?;
         Ok(Self {
             config,
             associator,
@@ -428,7 +428,7 @@ impl Slam {
             self.travel = (0.0, 0.0);
             let t_extract = Instant::now();
             if self.extractor.is_none() {
-                let config = ExtractionConfig::for_beam_count(scan.scan.len());
+                let config = self.config.extraction.resolve(scan.scan.len());
                 self.extractor = Some(Extractor::new(config)?);
             }
             let Some(extractor) = &self.extractor else {
