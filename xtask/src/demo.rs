@@ -2,15 +2,10 @@
 //! (seed 1, 361-beam laser, calibrated odometry), runs EKF-SLAM with shape constraints and
 //! JCBB on it, prints the summary and writes every output of `cargo xtask run` under
 //! `target/segslam/demo/`.
-//!
-//! Shape constraints (`ekf-shape`) live in the estimators crate; until they are built the
-//! demo says so and runs the standard EKF (`ekf`) instead.
 
 use std::time::Instant;
 
 use anyhow::Result;
-use segslam_geometry::{Gaussian, Pose2};
-use segslam_pipeline::{EstimatorChoice, PipelineError, build_estimator};
 
 use crate::report::workspace_target;
 use crate::run::{Outputs, RunArgs, check_finished, execute, prepare, print_summary};
@@ -20,19 +15,7 @@ pub(crate) fn run() -> Result<()> {
     let start = Instant::now();
     let mut args = RunArgs::sim("loop");
     args.seed = Some(1);
-    let wanted = EstimatorChoice::from_name("ekf-shape")?;
-    let zero = Gaussian { mean: Pose2::IDENTITY, cov: nalgebra::Matrix3::zeros() };
-    let estimator = match build_estimator(&wanted, &zero) {
-        Ok(_) => "ekf-shape",
-        Err(PipelineError::NotBuiltYet { what, why }) => {
-            println!(
-                "NOTE: {what} is not built yet ({why}).\n      The demo runs the standard EKF \
-                 (`ekf`) instead; it will switch to `ekf-shape` when it lands.\n"
-            );
-            "ekf"
-        }
-        Err(e) => return Err(e.into()),
-    };
+    let estimator = "ekf-shape";
     args.estimator = Some(estimator.into());
     let prepared = prepare(&args)?;
     println!(

@@ -46,8 +46,8 @@ use segslam_io::synth::{SyntheticOdometry, SyntheticOdometryConfig};
 use segslam_io::tum::{read_tum, write_tum};
 use segslam_pipeline::summary::{estimated_trajectory, odometry_trajectory, reference_trajectory};
 use segslam_pipeline::{
-    CarmenOdometry, EstimatorChoice, PipelineError, ReferenceKind, RunConfig, RunOptions,
-    RunResult, RunSummary, Slam, Source, StepHook, StepRecord, StepView, map_snapshot,
+    CarmenOdometry, EstimatorConfig, ReferenceKind, RunConfig, RunOptions, RunResult, RunSummary,
+    Slam, Source, StepHook, StepRecord, StepView, map_snapshot,
 };
 use segslam_sim::{LaserConfig, LogConfig, World, simulate_log, worlds};
 use serde::Serialize;
@@ -82,7 +82,7 @@ pub(crate) struct RunArgs {
     #[arg(long, value_name = "WORLD", value_parser = PossibleValuesParser::new(worlds::NAMES))]
     pub(crate) sim: Option<String>,
     /// The estimator (overrides the configuration's).
-    #[arg(long, value_parser = PossibleValuesParser::new(EstimatorChoice::NAMES))]
+    #[arg(long, value_parser = PossibleValuesParser::new(EstimatorConfig::NAMES))]
     pub(crate) estimator: Option<String>,
     /// The data association (overrides the configuration's; paper configuration).
     #[arg(long, value_parser = PossibleValuesParser::new(AssociatorConfig::NAMES))]
@@ -190,7 +190,7 @@ fn base_config(args: &RunArgs, preset: &str) -> Result<RunConfig> {
         None => RunConfig::preset(preset)?,
     };
     if let Some(name) = &args.estimator {
-        config.estimator = EstimatorChoice::from_name(name)?;
+        config.estimator = EstimatorConfig::from_name(name)?;
     }
     if let Some(name) = &args.assoc {
         config.association = AssociatorConfig::from_name(name)?;
@@ -762,18 +762,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
     let out = args.out.clone().unwrap_or_else(|| {
         default_out(&prepared.source.info().name, &prepared.config, prepared.seed)
     });
-    let finished = match execute(prepared, Outputs::from_args(args), &out) {
-        Ok(f) => f,
-        Err(e) => {
-            if let Some(PipelineError::NotBuiltYet { .. }) = e.downcast_ref::<PipelineError>() {
-                return Err(e.context(format!(
-                    "choose another --estimator ({})",
-                    EstimatorChoice::NAMES.join(", ")
-                )));
-            }
-            return Err(e);
-        }
-    };
+    let finished = execute(prepared, Outputs::from_args(args), &out)?;
     print_summary(&finished);
     let _ = std::io::stdout().flush();
     check_finished(&finished)

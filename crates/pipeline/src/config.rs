@@ -6,7 +6,7 @@ use segslam_geometry::OdometryNoise;
 use serde::{Deserialize, Serialize};
 
 use crate::source::CarmenOdometry;
-use crate::{EstimatorChoice, PipelineError};
+use crate::{EstimatorConfig, PipelineError};
 
 /// How segments are extracted: a full configuration, or the preset for the scanner's beam
 /// count ([`ExtractionConfig::for_beam_count`], chosen at the first scan) with a few
@@ -113,7 +113,7 @@ pub struct RunConfig {
     /// Data association.
     pub association: AssociatorConfig,
     /// The estimator (see [`crate::select`]).
-    pub estimator: EstimatorChoice,
+    pub estimator: EstimatorConfig,
 }
 
 impl RunConfig {
@@ -134,7 +134,7 @@ impl RunConfig {
             },
             update: UpdatePolicy::every_scan(),
             association: AssociatorConfig::Jcbb(JcbbConfig::paper()),
-            estimator: EstimatorChoice::default(),
+            estimator: EstimatorConfig::default(),
         }
     }
 
@@ -163,7 +163,7 @@ impl RunConfig {
             },
             update: UpdatePolicy { min_distance: 0.05, min_rotation: 2f64.to_radians() },
             association: AssociatorConfig::Jcbb(JcbbConfig::paper()),
-            estimator: EstimatorChoice::default(),
+            estimator: EstimatorConfig::default(),
         }
     }
 
@@ -218,7 +218,7 @@ impl RunConfig {
             }
         }
         self.association.build()?;
-        self.estimator.validate()
+        Ok(self.estimator.validate()?)
     }
 
     /// Reads a configuration from TOML and validates it.
@@ -266,7 +266,7 @@ mod tests {
         let mut with_extraction = RunConfig::real();
         with_extraction.extraction.config = Some(ExtractionConfig::for_180_beams());
         with_extraction.association = AssociatorConfig::Nn(NnConfig::paper());
-        with_extraction.estimator = EstimatorChoice::Odometry;
+        with_extraction.estimator = EstimatorConfig::Odometry;
         let text = with_extraction.to_toml().expect("writes");
         assert_eq!(RunConfig::from_toml(&text).expect("reads"), with_extraction);
         assert!(RunConfig::preset("indoor").is_err());

@@ -24,14 +24,6 @@ pub enum PipelineError {
     /// A run configuration that does not parse (TOML), with the parser's message.
     #[error("run config: {0}")]
     ConfigParse(String),
-    /// A component that is named but not built yet.
-    #[error("{what} is not built yet ({why})")]
-    NotBuiltYet {
-        /// What was asked for.
-        what: String,
-        /// Where it will come from.
-        why: &'static str,
-    },
     /// Bad input from a source: a non-finite odometry reading, a malformed message.
     #[error("source {source_name}: {why}")]
     Source {

@@ -27,7 +27,7 @@
 //! - [`RunSummary`]: counts, timings (percentiles of the step times), real-time factor,
 //!   relations metric against the dead-reckoning floor, ATE and NEES against a reference,
 //!   pairings against the true walls, [`covariance_health`].
-//! - [`select`]: the estimator by name ([`EstimatorChoice`], [`build_estimator`]), the one
+//! - [`select`]: the estimator by name ([`EstimatorConfig`], [`build_estimator`]), the one
 //!   seam to the estimators crate.
 //!
 //! ```
@@ -64,7 +64,7 @@ pub use config::{ExtractionSettings, OdometryModel, RunConfig, UpdatePolicy};
 pub use error::PipelineError;
 pub use health::{CovarianceHealth, covariance_health};
 pub use odometry::{Increment, OdometryIntegrator, OdometryStats, ScanStep};
-pub use select::{EstimatorChoice, build_estimator};
+pub use select::{EstimatorConfig, build_estimator};
 pub use slam::{RunOptions, RunResult, Slam, StepHook, StepRecord, StepView, StopReason};
 pub use source::{
     CarmenOdometry, OdometryOrigin, ReferenceKind, Source, SourceEvent, SourceInfo, SourceScan,

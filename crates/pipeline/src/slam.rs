@@ -302,8 +302,7 @@ impl Slam {
     /// odometry pose of that scan.
     ///
     /// # Errors
-    /// The configuration's errors ([`RunConfig::validate`]), and the estimator's
-    /// ([`PipelineError::NotBuiltYet`] for an estimator that does not exist yet).
+    /// The configuration's errors ([`RunConfig::validate`]), and the estimator's.
     pub fn new(config: RunConfig) -> Result<Self, PipelineError> {
         config.validate()?;
         let associator = config.association.build()?;

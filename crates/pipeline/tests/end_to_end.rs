@@ -7,7 +7,7 @@ use segslam_geometry::Pose2;
 use segslam_io::carmen::{CarmenConfig, CarmenLog, CarmenReader};
 use segslam_pipeline::summary::{estimated_trajectory, odometry_trajectory};
 use segslam_pipeline::{
-    CarmenOdometry, EstimatorChoice, RunConfig, RunOptions, RunResult, RunSummary, Slam, Source,
+    CarmenOdometry, EstimatorConfig, RunConfig, RunOptions, RunResult, RunSummary, Slam, Source,
     StepView,
 };
 use segslam_sim::{LogConfig, SimulatedLog, simulate_log, worlds};
@@ -91,7 +91,7 @@ fn odometry_only_reproduces_dead_reckoning_and_its_covariance_is_consistent() {
     // The simulator preset's noise is the simulator's, so the integrated covariance is the
     // true one to first order: over 20 seeds the NEES of the final pose averages 3.
     let mut config = RunConfig::simulator();
-    config.estimator = EstimatorChoice::Odometry;
+    config.estimator = EstimatorConfig::Odometry;
     let mut finals = Vec::new();
     for seed in 0..20 {
         let log = simulate("corridor", 100 + seed);
@@ -113,9 +113,9 @@ fn odometry_only_reproduces_dead_reckoning_and_its_covariance_is_consistent() {
 #[test]
 fn every_estimator_that_exists_runs_and_ekf_shape_says_it_does_not() {
     let log = simulate("office", 5);
-    for name in EstimatorChoice::NAMES {
+    for name in EstimatorConfig::NAMES {
         let mut config = RunConfig::simulator();
-        config.estimator = EstimatorChoice::from_name(name).expect("known");
+        config.estimator = EstimatorConfig::from_name(name).expect("known");
         match Slam::new(config.clone()) {
             Ok(_) => {
                 let result = run(config, Source::simulated(log.clone()), Some(40));
@@ -129,7 +129,7 @@ fn every_estimator_that_exists_runs_and_ekf_shape_says_it_does_not() {
         }
     }
     let mut explicit = RunConfig::simulator();
-    explicit.estimator = EstimatorChoice::Ekf(EkfConfig::explicit());
+    explicit.estimator = EstimatorConfig::Ekf(EkfConfig::explicit());
     let result = run(explicit, Source::simulated(log), Some(40));
     assert!(result.stopped.is_none());
 }
@@ -193,7 +193,7 @@ fn carmen_source(text: &str, odometry: CarmenOdometry) -> Source {
 fn carmen_odom_lines_are_interpolated_to_the_embedded_odometry() {
     let text = corridor_log();
     let mut config = RunConfig::real();
-    config.estimator = EstimatorChoice::Odometry;
+    config.estimator = EstimatorConfig::Odometry;
     let lines = run(config.clone(), carmen_source(&text, CarmenOdometry::OdomLines), None);
     let embedded = run(config.clone(), carmen_source(&text, CarmenOdometry::Embedded), None);
     assert_eq!(lines.records.len(), 20);
@@ -207,7 +207,7 @@ fn carmen_odom_lines_are_interpolated_to_the_embedded_odometry() {
         assert!(x.pose.between(&y.pose).translation().norm() < 1e-9, "{} vs {}", x.pose, y.pose);
     }
     // And the whole loop runs on it: two walls, seen at every scan.
-    config.estimator = EstimatorChoice::default();
+    config.estimator = EstimatorConfig::default();
     let slam = run(config, carmen_source(&text, CarmenOdometry::Auto), None);
     assert!(slam.stopped.is_none(), "{:?}", slam.stopped);
     assert!((2..=6).contains(&slam.features.len()), "{} features", slam.features.len());
