@@ -8,6 +8,7 @@
 
 mod demo;
 mod eval;
+mod experiments;
 mod mapplot;
 mod plot;
 mod report;
@@ -40,12 +41,20 @@ enum Task {
     Sim(sim::SimArgs),
     /// Evaluate a trajectory against a relations file (Kümmerle et al. 2009).
     Eval(eval::EvalArgs),
+    /// The end-to-end experiments of `docs/results.md` (loops closed, ATE, ANEES, relations).
+    Experiment(experiments::ExperimentArgs),
 }
 
 impl Task {
     /// Every task with whether it is built yet and, if not, the issue that builds it.
-    const ALL: &'static [(&'static str, Option<&'static str>)] =
-        &[("demo", None), ("run", None), ("reproduce", None), ("sim", None), ("eval", None)];
+    const ALL: &'static [(&'static str, Option<&'static str>)] = &[
+        ("demo", None),
+        ("run", None),
+        ("reproduce", None),
+        ("sim", None),
+        ("eval", None),
+        ("experiment", None),
+    ];
 }
 
 fn list_tasks() {
@@ -70,5 +79,6 @@ fn main() -> Result<()> {
         Some(Task::Reproduce(args)) => reproduce::run(&args),
         Some(Task::Sim(args)) => sim::run(&args),
         Some(Task::Eval(args)) => eval::run(&args),
+        Some(Task::Experiment(args)) => experiments::run(&args),
     }
 }

@@ -91,7 +91,7 @@ pub(crate) struct RunArgs {
     /// (`simulator` for simulated runs, `real` for everything else).
     #[arg(long, value_name = "FILE.toml")]
     pub(crate) config: Option<PathBuf>,
-    /// Output folder [default: `target/segslam/run/<name>-<estimator>` in the workspace].
+    /// Output folder (default: `target/segslam/run/<name>-<estimator>` in the workspace).
     #[arg(long, value_name = "DIR")]
     pub(crate) out: Option<PathBuf>,
     /// Seed of the simulation (`--sim`, default 1) or of the synthetic odometry
@@ -381,7 +381,7 @@ impl StepHook for McapHook {
         if let Some(p) = r.reference {
             rec.reference(r.timestamp, &p).map_err(|e| e.to_string())?;
         }
-        if self.map_every > 0 && r.index % self.map_every == 0 {
+        if self.map_every > 0 && r.index.is_multiple_of(self.map_every) {
             let map =
                 map_snapshot(&view.estimator.features(), r.timestamp).map_err(|e| e.to_string())?;
             rec.map(&map).map_err(|e| e.to_string())?;
@@ -402,7 +402,7 @@ impl StepHook for Progress {
 
     fn on_step(&mut self, view: &StepView<'_>) -> Result<(), String> {
         self.bar.inc(1);
-        if view.record.index % 10 == 0 {
+        if view.record.index.is_multiple_of(10) {
             self.bar.set_message(format!(
                 "{} features, state {}",
                 view.record.features, view.record.state_dim
@@ -451,6 +451,8 @@ pub(crate) struct Finished {
     pub(crate) summary: RunSummary,
     pub(crate) out: PathBuf,
     pub(crate) files: Vec<String>,
+    /// One record per scan.
+    pub(crate) records: Vec<StepRecord>,
 }
 
 fn poses(t: &[StampedPose]) -> Vec<Pose2> {
@@ -500,6 +502,16 @@ fn steps_csv(records: &[StepRecord]) -> String {
 
 /// Runs a prepared source and writes every output into `out`.
 pub(crate) fn execute(prepared: Prepared, outputs: Outputs, out: &Path) -> Result<Finished> {
+    execute_with(prepared, outputs, out, &mut [])
+}
+
+/// [`execute`] with more hooks, called after the progress bar and the recorder.
+pub(crate) fn execute_with(
+    prepared: Prepared,
+    outputs: Outputs,
+    out: &Path,
+    extra: &mut [&mut dyn StepHook],
+) -> Result<Finished> {
     let Prepared { source, config, relations, walls, seed, notes } = prepared;
     let mut slam = Slam::new(config.clone())?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -534,6 +546,9 @@ pub(crate) fn execute(prepared: Prepared, outputs: Outputs, out: &Path) -> Resul
         let mut hooks: Vec<&mut dyn StepHook> = vec![&mut progress];
         if let Some(m) = mcap.as_mut() {
             hooks.push(m);
+        }
+        for h in extra.iter_mut() {
+            hooks.push(&mut **h);
         }
         slam.run(source, &options, &mut hooks)?
     };
@@ -594,7 +609,7 @@ pub(crate) fn execute(prepared: Prepared, outputs: Outputs, out: &Path) -> Resul
         provenance: provenance("cargo xtask run"),
     };
     write_json(&out.join("summary.json"), &file)?;
-    Ok(Finished { summary, out: out.to_path_buf(), files })
+    Ok(Finished { summary, out: out.to_path_buf(), files, records: result.records })
 }
 
 fn picture(

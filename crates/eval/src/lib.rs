@@ -9,6 +9,8 @@
 //! - [`ate`]: absolute trajectory error against a reference trajectory, after an optional
 //!   rigid alignment.
 //!
+//! - [`loops`]: revisits of a reference trajectory and the closure error of an estimate
+//!   there (did the loop close?).
 //! - [`nees`]: the NEES of the paper's Eq. 30 per step, and over Monte Carlo runs the ANEES
 //!   and the median NEES with their chi-square bounds.
 //!
@@ -16,6 +18,7 @@
 //! is `segslam-io`'s job, so that this crate stays free of files.
 
 pub mod ate;
+pub mod loops;
 pub mod nees;
 pub mod relations;
 

@@ -1,13 +1,13 @@
 //! Covariance health at the end of a run: finite, symmetric, positive semi-definite.
 //!
-//! **Seam.** The [`Estimator`] trait hands out the robot's covariance and each feature's
-//! marginal covariance, not the full joint covariance, so [`covariance_health`] checks the
-//! diagonal blocks it can see: the robot's `3 x 3` and every feature's `dof x dof` (the
-//! smallest eigenvalue of each, relative to the block's largest entry). A joint covariance
-//! can be indefinite with every diagonal block positive definite, so this is necessary, not
-//! sufficient; [`CovarianceHealth::full_matrix`] says which was checked. When the estimators
-//! crate's covariance-health check lands (issue 7), [`covariance_health`] calls it instead
-//! and sets `full_matrix`.
+//! [`covariance_health`] checks the estimator's **full joint covariance** when the estimator
+//! exposes its health ([`Estimator::covariance_health`]: every EKF of segslam-estimators does,
+//! with the smallest eigenvalue of the whole matrix). For an estimator that does not, it
+//! falls back to the diagonal blocks visible through the trait: the robot's `3 x 3` and every
+//! feature's `dof x dof` marginal (the smallest eigenvalue of each, relative to the block's
+//! largest entry). A joint covariance can be indefinite with every diagonal block positive
+//! definite, so the fallback is necessary, not sufficient; [`CovarianceHealth::full_matrix`]
+//! says which was checked.
 
 use nalgebra::{DMatrix, Matrix3, SymmetricEigen};
 use segslam_estimators::Estimator;
@@ -107,10 +107,38 @@ fn dmat3(m: &Matrix3<f64>, dof: usize) -> DMatrix<f64> {
     DMatrix::from_fn(dof, dof, |i, j| m[(i, j)])
 }
 
-/// Checks the robot's covariance and every feature's marginal covariance (see the module
-/// docs for what this does and does not show).
+/// The health of the estimator's full covariance, or of the diagonal blocks when it does not
+/// expose it (see the module docs).
 #[must_use]
 pub fn covariance_health(estimator: &dyn Estimator) -> CovarianceHealth {
+    if let Some(h) = estimator.covariance_health() {
+        let symmetric = h.is_symmetric();
+        let positive_semidefinite = h.is_positive_semidefinite();
+        return CovarianceHealth {
+            scope: format!(
+                "the full {n}x{n} joint covariance of `{}`",
+                estimator.name(),
+                n = h.dim
+            ),
+            full_matrix: true,
+            blocks: 1,
+            finite: h.non_finite == 0,
+            max_asymmetry: h.symmetry_error,
+            symmetric,
+            min_eigenvalue: h.min_eigenvalue,
+            min_eigenvalue_relative: h.relative_min_eigenvalue(),
+            min_eigenvalue_at: "full covariance".into(),
+            positive_semidefinite,
+            healthy: h.non_finite == 0 && symmetric && positive_semidefinite,
+        };
+    }
+    diagonal_block_health(estimator)
+}
+
+/// Checks the robot's covariance and every feature's marginal covariance only (see the
+/// module docs for what this does and does not show).
+#[must_use]
+pub fn diagonal_block_health(estimator: &dyn Estimator) -> CovarianceHealth {
     let mut check = Check::new();
     check.block(&dmat3(&estimator.robot().cov, 3), || "robot".into());
     let features = estimator.features();

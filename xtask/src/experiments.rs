@@ -1,0 +1,513 @@
+//! `cargo xtask experiment`: the end-to-end experiments of `docs/results.md`, each a batch
+//! of `cargo xtask run`s with one table out.
+//!
+//! ```text
+//! cargo xtask experiment loops [--seeds 20] [--worlds loop,two-loops] [--uncalibrated]
+//! cargo xtask experiment belgioioso [--seeds 10]
+//! cargo xtask experiment real [--datasets intel,mit-csail,fr-clinic]
+//! ```
+//!
+//! Every experiment runs each estimator of `--estimators` (default `ekf,ekf-shape`) with its
+//! preset configuration (`simulator` for simulated worlds, `real` for everything else: one
+//! parameter set for every real log), writes every run's outputs under
+//! `target/segslam/experiments/<experiment>/` and, there, `results.md` (the tables) and
+//! `results.json` (every number, and the provenance).
+//!
+//! **Did a loop close?** The revisits of the reference trajectory
+//! ([`segslam_eval::loops`]) are the loop closures; at each, the closure is judged over the
+//! window of 15 m of path that follows the return. A loop is **closed** when, in the window,
+//! (a) at least [`MIN_OLD_PAIRINGS`] observations paired with features mapped before the
+//! loop (at least 30 m of path earlier), (b) no observation paired with a feature of another
+//! wall line (simulated worlds, where the walls are known), and (c) the closure error of
+//! the estimate (its relative pose to the old step against the reference's) is under
+//! [`MAX_CLOSURE_M`] and [`MAX_CLOSURE_DEG`]. A missed closure fails (a), a wrong one (b)
+//! or (c).
+
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand};
+use segslam_eval::loops::{RevisitConfig, closure_error, find_revisits, path_lengths};
+use segslam_eval::nees::MonteCarloNees;
+use segslam_geometry::Pose2;
+use segslam_pipeline::{StepHook, StepView};
+use serde::Serialize;
+
+use crate::report::{Provenance, provenance, workspace_target, write_json};
+use crate::run::{Finished, Outputs, RunArgs, execute_with, prepare};
+
+/// Fewest pairings with old features in a closure window for the loop to count as closed.
+pub(crate) const MIN_OLD_PAIRINGS: usize = 5;
+/// Largest closure error (m) of a closed loop.
+pub(crate) const MAX_CLOSURE_M: f64 = 0.5;
+/// Largest closure error (degrees) of a closed loop.
+pub(crate) const MAX_CLOSURE_DEG: f64 = 2.0;
+
+/// Arguments of `cargo xtask experiment`.
+#[derive(Debug, Args)]
+pub(crate) struct ExperimentArgs {
+    /// Which experiment.
+    #[command(subcommand)]
+    which: Which,
+    /// Estimators to compare.
+    #[arg(long, value_delimiter = ',', default_value = "ekf,ekf-shape", global = true)]
+    estimators: Vec<String>,
+    /// Output folder (default: `target/segslam/experiments/<experiment>`).
+    #[arg(long, value_name = "DIR", global = true)]
+    out: Option<PathBuf>,
+}
+
+/// The experiments.
+#[derive(Debug, Subcommand)]
+enum Which {
+    /// Simulated worlds, several seeds: ATE, ANEES, loops closed.
+    Loops {
+        /// Seeds 1..=N.
+        #[arg(long, default_value_t = 20)]
+        seeds: u64,
+        /// Built-in worlds.
+        #[arg(long, value_delimiter = ',', default_value = "loop,two-loops")]
+        worlds: Vec<String>,
+        /// Odometry with the paper's uncalibrated systematic error.
+        #[arg(long)]
+        uncalibrated: bool,
+    },
+    /// Belgioioso (real scans, synthetic odometry), several odometry seeds: loops closed, ATE.
+    Belgioioso {
+        /// Seeds 0..N.
+        #[arg(long, default_value_t = 10)]
+        seeds: u64,
+    },
+    /// Real datasets with relations: relations error against dead reckoning.
+    Real {
+        /// Datasets under `$SEGSLAM_DATA`.
+        #[arg(long, value_delimiter = ',', default_value = "intel,mit-csail,fr-clinic")]
+        datasets: Vec<String>,
+    },
+}
+
+/// Which map features each step paired with, and when each was made.
+#[derive(Default)]
+struct PairingLog {
+    /// Feature ids paired at each step.
+    paired: Vec<Vec<u64>>,
+    /// Step at which each feature was added.
+    created: HashMap<u64, usize>,
+}
+
+impl StepHook for PairingLog {
+    fn name(&self) -> &str {
+        "pairing log"
+    }
+
+    fn on_step(&mut self, view: &StepView<'_>) -> Result<(), String> {
+        let k = view.record.index;
+        let ids = view.report.map_or_else(Vec::new, |r| r.paired.iter().map(|p| p.1.0).collect());
+        if let Some(r) = view.report {
+            for (_, id) in &r.added {
+                self.created.insert(id.0, k);
+            }
+        }
+        self.paired.push(ids);
+        Ok(())
+    }
+}
+
+/// One loop closure of one run.
+#[derive(Debug, Clone, Serialize)]
+struct Closure {
+    /// Path (m) of the reference at the return.
+    path_m: f64,
+    /// Steps of the window.
+    start: usize,
+    end: usize,
+    /// The old step the closure is judged against.
+    old: usize,
+    /// Pairings in the window with features made at least `min_gap` of path before it.
+    old_pairings: usize,
+    /// Pairings in the window with features of another wall line (simulated only).
+    mismatched: Option<usize>,
+    /// Closure error (m, degrees).
+    error_m: f64,
+    error_deg: f64,
+    /// The verdict.
+    closed: bool,
+}
+
+/// One run's numbers.
+#[derive(Debug, Clone, Serialize)]
+struct RunRow {
+    group: String,
+    estimator: String,
+    seed: Option<u64>,
+    out: PathBuf,
+    scans: usize,
+    features: usize,
+    state_dim: usize,
+    wall_s: f64,
+    realtime_factor: f64,
+    step_ms_p95: f64,
+    ate_rmse: Option<f64>,
+    odometry_ate_rmse: Option<f64>,
+    anees: Option<f64>,
+    mismatched: Option<usize>,
+    relations_trans_mean: Option<f64>,
+    relations_trans_std: Option<f64>,
+    relations_rot_mean_deg: Option<f64>,
+    relations_n: Option<usize>,
+    odometry_relations_trans_mean: Option<f64>,
+    odometry_relations_rot_mean_deg: Option<f64>,
+    healthy: Option<bool>,
+    stopped: Option<String>,
+    closures: Vec<Closure>,
+    /// NEES per step (for the Monte Carlo statistics; not written).
+    #[serde(skip)]
+    nees: Vec<Option<f64>>,
+}
+
+fn closures(finished: &Finished, log: &PairingLog, labelled: bool) -> Result<Vec<Closure>> {
+    let records = &finished.records;
+    let Some(reference) = records.iter().map(|r| r.reference).collect::<Option<Vec<Pose2>>>()
+    else {
+        return Ok(Vec::new());
+    };
+    let estimate: Vec<Pose2> = records.iter().map(|r| r.robot).collect();
+    let config = RevisitConfig::default();
+    let s = path_lengths(&reference);
+    let mut out = Vec::new();
+    for r in find_revisits(&reference, &config)? {
+        let before = r.path_at_start - config.min_gap;
+        let old_pairings = (r.start..=r.end)
+            .flat_map(|k| log.paired[k].iter())
+            .filter(|id| log.created.get(id).is_some_and(|&c| s[c] < before))
+            .count();
+        let mismatched =
+            labelled.then(|| (r.start..=r.end).map(|k| records[k].mismatched).sum::<usize>());
+        let (et, er) = closure_error(&estimate, &reference, &r)?;
+        let closed = old_pairings >= MIN_OLD_PAIRINGS
+            && mismatched.unwrap_or(0) == 0
+            && et <= MAX_CLOSURE_M
+            && er.to_degrees() <= MAX_CLOSURE_DEG;
+        out.push(Closure {
+            path_m: r.path_at_start,
+            start: r.start,
+            end: r.end,
+            old: r.old,
+            old_pairings,
+            mismatched,
+            error_m: et,
+            error_deg: er.to_degrees(),
+            closed,
+        });
+    }
+    Ok(out)
+}
+
+fn one_run(args: &RunArgs, group: &str, out: &Path, plots: bool) -> Result<RunRow> {
+    let prepared = prepare(args)?;
+    let labelled = args.sim.is_some();
+    let outputs = Outputs { mcap: false, plots, progress: false, map_every: 0, max_scans: None };
+    let mut log = PairingLog::default();
+    let finished = execute_with(prepared, outputs, out, &mut [&mut log])?;
+    let closures = closures(&finished, &log, labelled)?;
+    let s = &finished.summary;
+    let rel = s.relations.as_ref();
+    let odo = s.relations_odometry.as_ref();
+    Ok(RunRow {
+        group: group.to_string(),
+        estimator: s.estimator.clone(),
+        seed: args.seed,
+        out: out.to_path_buf(),
+        scans: s.scans,
+        features: s.features,
+        state_dim: s.state_dim,
+        wall_s: s.wall_s,
+        realtime_factor: s.realtime_factor,
+        step_ms_p95: s.step_ms.p95,
+        ate_rmse: s.ate_rmse,
+        odometry_ate_rmse: s.odometry_ate_rmse,
+        anees: s.anees,
+        mismatched: s.pairings.as_ref().map(|p| p.mismatched),
+        relations_trans_mean: rel.map(|r| r.trans_mean),
+        relations_trans_std: rel.map(|r| r.trans_std),
+        relations_rot_mean_deg: rel.map(|r| r.rot_mean_deg),
+        relations_n: rel.map(|r| r.n),
+        odometry_relations_trans_mean: odo.map(|r| r.trans_mean),
+        odometry_relations_rot_mean_deg: odo.map(|r| r.rot_mean_deg),
+        healthy: s.covariance_health.as_ref().map(|h| h.healthy),
+        stopped: s.stopped.as_ref().map(|r| r.error.clone()),
+        closures,
+        nees: finished.records.iter().map(|r| r.nees).collect(),
+    })
+}
+
+fn quiet(mut args: RunArgs, estimator: &str) -> RunArgs {
+    args.estimator = Some(estimator.to_string());
+    args.quiet = true;
+    args.no_mcap = true;
+    args
+}
+
+/// Median, minimum and maximum.
+fn spread(values: &[f64]) -> String {
+    if values.is_empty() {
+        return "–".into();
+    }
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let med = segslam_eval::nees::median(&v);
+    format!("{med:.3} [{:.3}–{:.3}]", v[0], v[v.len() - 1])
+}
+
+/// Monte Carlo statistics of a group of runs of equal length: ANEES per step, the fraction
+/// of steps inside the 95 % band.
+fn monte_carlo(rows: &[&RunRow]) -> Option<(f64, f64, (f64, f64))> {
+    let runs: Option<Vec<Vec<f64>>> =
+        rows.iter().map(|r| r.nees.iter().copied().collect::<Option<Vec<f64>>>()).collect();
+    let runs = runs?;
+    let mc = MonteCarloNees::from_runs(&runs, 3, 0.95).ok()?;
+    let inside = mc.anees.iter().filter(|&&a| mc.anees_band.contains(a)).count();
+    let mean = mc.anees.iter().sum::<f64>() / mc.anees.len() as f64;
+    Some((mean, inside as f64 / mc.anees.len() as f64, (mc.anees_band.lower, mc.anees_band.upper)))
+}
+
+/// The results of an experiment, as written to `results.json`.
+#[derive(Debug, Serialize)]
+struct Results<'a> {
+    experiment: &'a str,
+    criteria: Criteria,
+    runs: &'a [RunRow],
+    provenance: Provenance,
+}
+
+#[derive(Debug, Serialize)]
+struct Criteria {
+    revisit: RevisitConfig,
+    min_old_pairings: usize,
+    max_closure_m: f64,
+    max_closure_deg: f64,
+}
+
+fn write_results(out: &Path, name: &str, command: &str, rows: &[RunRow], md: &str) -> Result<()> {
+    let results = Results {
+        experiment: name,
+        criteria: Criteria {
+            revisit: RevisitConfig::default(),
+            min_old_pairings: MIN_OLD_PAIRINGS,
+            max_closure_m: MAX_CLOSURE_M,
+            max_closure_deg: MAX_CLOSURE_DEG,
+        },
+        runs: rows,
+        provenance: provenance("cargo xtask experiment"),
+    };
+    write_json(&out.join("results.json"), &results)?;
+    let text = format!("<!-- {command} -->\n{md}");
+    std::fs::write(out.join("results.md"), &text)
+        .with_context(|| format!("writing {}", out.join("results.md").display()))?;
+    println!("{md}");
+    println!("wrote {} and results.json", out.join("results.md").display());
+    Ok(())
+}
+
+/// The loop table: per group and estimator, ATE, ANEES, closures per loop.
+fn loop_table(rows: &[RunRow], groups: &[String], estimators: &[String]) -> String {
+    let mut md = String::from(
+        "| world | estimator | runs | ATE RMSE m, median [min–max] | odometry ATE m | ANEES per \
+         run, median [min–max] | MC ANEES (steps in 95 % band) | loops closed | wrong pairings \
+         | healthy |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for g in groups {
+        for e in estimators {
+            let sel: Vec<&RunRow> =
+                rows.iter().filter(|r| &r.group == g && &r.estimator == e).collect();
+            if sel.is_empty() {
+                continue;
+            }
+            let ate: Vec<f64> = sel.iter().filter_map(|r| r.ate_rmse).collect();
+            let odo: Vec<f64> = sel.iter().filter_map(|r| r.odometry_ate_rmse).collect();
+            let anees: Vec<f64> = sel.iter().filter_map(|r| r.anees).collect();
+            let mc = monte_carlo(&sel).map_or("–".into(), |(m, f, (lo, hi))| {
+                format!("{m:.1} ({:.0} %, band {lo:.2}–{hi:.2})", 100.0 * f)
+            });
+            let loops = sel.iter().map(|r| r.closures.len()).max().unwrap_or(0);
+            let closed: Vec<String> = (0..loops)
+                .map(|k| {
+                    let n =
+                        sel.iter().filter(|r| r.closures.get(k).is_some_and(|c| c.closed)).count();
+                    format!("#{}: {n}/{}", k + 1, sel.len())
+                })
+                .collect();
+            let wrong: usize = sel.iter().filter_map(|r| r.mismatched).sum();
+            let healthy = sel.iter().filter(|r| r.healthy == Some(true)).count();
+            let _ = writeln!(
+                md,
+                "| {g} | {e} | {} | {} | {} | {} | {mc} | {} | {} | {healthy}/{} |",
+                sel.len(),
+                spread(&ate),
+                spread(&odo),
+                spread(&anees),
+                if closed.is_empty() { "no revisit".into() } else { closed.join(", ") },
+                if sel.iter().any(|r| r.mismatched.is_some()) {
+                    wrong.to_string()
+                } else {
+                    "–".into()
+                },
+                sel.len()
+            );
+        }
+    }
+    md
+}
+
+fn opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or("–".into(), |v| format!("{v:.digits$}"))
+}
+
+/// Runs `cargo xtask experiment`.
+pub(crate) fn run(args: &ExperimentArgs) -> Result<()> {
+    for e in &args.estimators {
+        segslam_pipeline::EstimatorConfig::from_name(e)?;
+    }
+    match &args.which {
+        Which::Loops { seeds, worlds, uncalibrated } => {
+            let name = if *uncalibrated { "loops-uncalibrated" } else { "loops" };
+            let out = args
+                .out
+                .clone()
+                .unwrap_or_else(|| workspace_target(&format!("experiments/{name}")));
+            let mut rows = Vec::new();
+            for w in worlds {
+                for e in &args.estimators {
+                    for seed in 1..=*seeds {
+                        let mut a = quiet(RunArgs::sim(w), e);
+                        a.seed = Some(seed);
+                        a.uncalibrated = *uncalibrated;
+                        let dir = out.join(w).join(e).join(format!("seed-{seed}"));
+                        let row = one_run(&a, w, &dir, seed == 1)?;
+                        eprintln!(
+                            "{w} {e} seed {seed}: ATE {} m, ANEES {}, closed {:?}",
+                            opt(row.ate_rmse, 3),
+                            opt(row.anees, 1),
+                            row.closures.iter().map(|c| c.closed).collect::<Vec<_>>()
+                        );
+                        rows.push(row);
+                    }
+                }
+            }
+            let md = loop_table(&rows, worlds, &args.estimators);
+            let command = format!(
+                "cargo xtask experiment loops --seeds {seeds} --worlds {}{}",
+                worlds.join(","),
+                if *uncalibrated { " --uncalibrated" } else { "" }
+            );
+            write_results(&out, name, &command, &rows, &md)
+        }
+        Which::Belgioioso { seeds } => {
+            let out =
+                args.out.clone().unwrap_or_else(|| workspace_target("experiments/belgioioso"));
+            let mut rows = Vec::new();
+            for e in &args.estimators {
+                for seed in 0..*seeds {
+                    let mut a = quiet(RunArgs::sim("loop"), e);
+                    a.sim = None;
+                    a.dataset = Some("belgioioso".into());
+                    a.seed = Some(seed);
+                    let dir = out.join(e).join(format!("seed-{seed}"));
+                    let row = one_run(&a, "belgioioso", &dir, seed == 0)?;
+                    eprintln!(
+                        "belgioioso {e} seed {seed}: ATE {} m, closures {:?}",
+                        opt(row.ate_rmse, 3),
+                        row.closures
+                            .iter()
+                            .map(|c| format!(
+                                "{:.0} m: {} ({} old, {:.2} m {:.1}°)",
+                                c.path_m, c.closed, c.old_pairings, c.error_m, c.error_deg
+                            ))
+                            .collect::<Vec<_>>()
+                    );
+                    rows.push(row);
+                }
+            }
+            let md = loop_table(&rows, &["belgioioso".to_string()], &args.estimators);
+            let command = format!("cargo xtask experiment belgioioso --seeds {seeds}");
+            write_results(&out, "belgioioso", &command, &rows, &md)
+        }
+        Which::Real { datasets } => {
+            let out = args.out.clone().unwrap_or_else(|| workspace_target("experiments/real"));
+            let mut rows = Vec::new();
+            for d in datasets {
+                for e in &args.estimators {
+                    let mut a = quiet(RunArgs::sim("loop"), e);
+                    a.sim = None;
+                    a.dataset = Some(d.clone());
+                    let dir = out.join(d).join(e);
+                    let row = one_run(&a, d, &dir, true)?;
+                    eprintln!(
+                        "{d} {e}: relations {} m {}°, {:.1} s",
+                        opt(row.relations_trans_mean, 3),
+                        opt(row.relations_rot_mean_deg, 2),
+                        row.wall_s
+                    );
+                    rows.push(row);
+                }
+            }
+            if rows.is_empty() {
+                bail!("no runs");
+            }
+            let mut md = String::from(
+                "| dataset | estimator | scans | features | relations n | trans error m, mean ± std \
+                 | rot error °, mean | dead reckoning m, ° | wall s | real-time factor | step \
+                 p95 ms | healthy |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+            );
+            for r in &rows {
+                let _ = writeln!(
+                    md,
+                    "| {} | {} | {} | {} | {} | {} ± {} | {} | {}, {} | {:.1} | {:.1} | {:.2} | {} |",
+                    r.group,
+                    r.estimator,
+                    r.scans,
+                    r.features,
+                    r.relations_n.map_or("–".into(), |n| n.to_string()),
+                    opt(r.relations_trans_mean, 3),
+                    opt(r.relations_trans_std, 3),
+                    opt(r.relations_rot_mean_deg, 2),
+                    opt(r.odometry_relations_trans_mean, 3),
+                    opt(r.odometry_relations_rot_mean_deg, 2),
+                    r.wall_s,
+                    r.realtime_factor,
+                    r.step_ms_p95,
+                    match (&r.stopped, r.healthy) {
+                        (Some(e), _) => format!("stopped: {e}"),
+                        (None, Some(h)) => h.to_string(),
+                        (None, None) => "–".into(),
+                    }
+                );
+            }
+            let command = format!("cargo xtask experiment real --datasets {}", datasets.join(","));
+            write_results(&out, "real", &command, &rows, &md)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_short_simulated_loop_closes_once_with_the_shape_ekf() {
+        // The `loop` world with every 4th scan kept would be faster, but the run command
+        // takes whole logs; the loop world runs in about a second in debug builds.
+        let dir = std::env::temp_dir().join(format!("segslam-exp-{}", std::process::id()));
+        let mut a = quiet(RunArgs::sim("loop"), "ekf-shape");
+        a.seed = Some(3);
+        let row = one_run(&a, "loop", &dir, false).expect("runs");
+        assert_eq!(row.closures.len(), 1, "{:?}", row.closures);
+        let c = &row.closures[0];
+        assert!(c.closed, "{c:?}");
+        assert!(c.old_pairings >= MIN_OLD_PAIRINGS && c.mismatched == Some(0), "{c:?}");
+        assert!(c.path_m > 90.0 && c.path_m < 100.0, "{c:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
