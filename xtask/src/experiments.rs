@@ -54,6 +54,9 @@ pub(crate) struct ExperimentArgs {
     /// Estimators to compare.
     #[arg(long, value_delimiter = ',', default_value = "ekf,ekf-shape", global = true)]
     estimators: Vec<String>,
+    /// A run configuration (TOML) for every run instead of the presets.
+    #[arg(long, value_name = "FILE.toml", global = true)]
+    config: Option<PathBuf>,
     /// Output folder (default: `target/segslam/experiments/<experiment>`).
     #[arg(long, value_name = "DIR", global = true)]
     out: Option<PathBuf>,
@@ -243,8 +246,9 @@ fn one_run(args: &RunArgs, group: &str, out: &Path, plots: bool) -> Result<RunRo
     })
 }
 
-fn quiet(mut args: RunArgs, estimator: &str) -> RunArgs {
+fn quiet(mut args: RunArgs, estimator: &str, config: Option<&PathBuf>) -> RunArgs {
     args.estimator = Some(estimator.to_string());
+    args.config = config.cloned();
     args.quiet = true;
     args.no_mcap = true;
     args
@@ -261,12 +265,20 @@ fn spread(values: &[f64]) -> String {
     format!("{med:.3} [{:.3}–{:.3}]", v[0], v[v.len() - 1])
 }
 
-/// Monte Carlo statistics of a group of runs of equal length: ANEES per step, the fraction
-/// of steps inside the 95 % band.
+/// Monte Carlo statistics of a group of runs of equal length over the steps where every run
+/// has a NEES (the first steps, with a zero covariance, have none): the mean of the ANEES
+/// per step, the fraction of those steps inside the 95 % band, and the band.
 fn monte_carlo(rows: &[&RunRow]) -> Option<(f64, f64, (f64, f64))> {
-    let runs: Option<Vec<Vec<f64>>> =
-        rows.iter().map(|r| r.nees.iter().copied().collect::<Option<Vec<f64>>>()).collect();
-    let runs = runs?;
+    let n = rows.first()?.nees.len();
+    if rows.iter().any(|r| r.nees.len() != n) {
+        return None;
+    }
+    let steps: Vec<usize> = (0..n).filter(|&k| rows.iter().all(|r| r.nees[k].is_some())).collect();
+    if steps.is_empty() {
+        return None;
+    }
+    let runs: Vec<Vec<f64>> =
+        rows.iter().map(|r| steps.iter().filter_map(|&k| r.nees[k]).collect()).collect();
     let mc = MonteCarloNees::from_runs(&runs, 3, 0.95).ok()?;
     let inside = mc.anees.iter().filter(|&&a| mc.anees_band.contains(a)).count();
     let mean = mc.anees.iter().sum::<f64>() / mc.anees.len() as f64;
@@ -381,7 +393,7 @@ pub(crate) fn run(args: &ExperimentArgs) -> Result<()> {
             for w in worlds {
                 for e in &args.estimators {
                     for seed in 1..=*seeds {
-                        let mut a = quiet(RunArgs::sim(w), e);
+                        let mut a = quiet(RunArgs::sim(w), e, args.config.as_ref());
                         a.seed = Some(seed);
                         a.uncalibrated = *uncalibrated;
                         let dir = out.join(w).join(e).join(format!("seed-{seed}"));
@@ -410,7 +422,7 @@ pub(crate) fn run(args: &ExperimentArgs) -> Result<()> {
             let mut rows = Vec::new();
             for e in &args.estimators {
                 for seed in 0..*seeds {
-                    let mut a = quiet(RunArgs::sim("loop"), e);
+                    let mut a = quiet(RunArgs::sim("loop"), e, args.config.as_ref());
                     a.sim = None;
                     a.dataset = Some("belgioioso".into());
                     a.seed = Some(seed);
@@ -439,7 +451,7 @@ pub(crate) fn run(args: &ExperimentArgs) -> Result<()> {
             let mut rows = Vec::new();
             for d in datasets {
                 for e in &args.estimators {
-                    let mut a = quiet(RunArgs::sim("loop"), e);
+                    let mut a = quiet(RunArgs::sim("loop"), e, args.config.as_ref());
                     a.sim = None;
                     a.dataset = Some(d.clone());
                     let dir = out.join(d).join(e);
@@ -500,7 +512,7 @@ mod tests {
         // The `loop` world with every 4th scan kept would be faster, but the run command
         // takes whole logs; the loop world runs in about a second in debug builds.
         let dir = std::env::temp_dir().join(format!("segslam-exp-{}", std::process::id()));
-        let mut a = quiet(RunArgs::sim("loop"), "ekf-shape");
+        let mut a = quiet(RunArgs::sim("loop"), "ekf-shape", None);
         a.seed = Some(3);
         let row = one_run(&a, "loop", &dir, false).expect("runs");
         assert_eq!(row.closures.len(), 1, "{:?}", row.closures);

@@ -190,7 +190,8 @@ fn base_config(args: &RunArgs, preset: &str) -> Result<RunConfig> {
         None => RunConfig::preset(preset)?,
     };
     if let Some(name) = &args.estimator {
-        config.estimator = EstimatorConfig::from_name(name)?;
+        // Keeps the configuration's EKF parameters (a preset's, or the file's).
+        config.estimator = config.estimator.with_kind(name)?;
     }
     if let Some(name) = &args.assoc {
         config.association = AssociatorConfig::from_name(name)?;

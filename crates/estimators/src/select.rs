@@ -85,6 +85,32 @@ impl EstimatorConfig {
         }
     }
 
+    /// The estimator called `name`, keeping this configuration's parameters where they
+    /// carry over: the EKF part of `ekf`, `ekf-shape` and `local-ekf` passes from one to the
+    /// other, and `ekf-shape` keeps its shape part if this already is `ekf-shape` (else
+    /// [`ShapeConfig::paper`](crate::ShapeConfig::paper)). What a command line's
+    /// `--estimator` does to a configuration file.
+    ///
+    /// # Errors
+    /// [`EstimatorError::Config`] for an unknown name.
+    pub fn with_kind(&self, name: &str) -> Result<Self, EstimatorError> {
+        let fresh = Self::from_name(name)?;
+        let ekf = match self {
+            Self::Odometry => return Ok(fresh),
+            Self::Ekf(c) | Self::LocalEkf(c) => *c,
+            Self::EkfShape(c) => c.ekf,
+        };
+        Ok(match fresh {
+            Self::Odometry => Self::Odometry,
+            Self::Ekf(_) => Self::Ekf(ekf),
+            Self::LocalEkf(_) => Self::LocalEkf(ekf),
+            Self::EkfShape(s) => {
+                let shape = if let Self::EkfShape(c) = self { c.shape } else { s.shape };
+                Self::EkfShape(ShapeEkfConfig { ekf, shape })
+            }
+        })
+    }
+
     /// Checks the configuration without building anything.
     ///
     /// # Errors
@@ -193,6 +219,27 @@ mod tests {
             serde_json::from_str::<EstimatorConfig>(r#"{"kind": "odometry"}"#).expect("ok"),
             EstimatorConfig::Odometry
         );
+    }
+
+    #[test]
+    fn with_kind_keeps_the_ekf_parameters() {
+        let tuned = EkfConfig { segment_model_noise: [0.05, 0.02], ..EkfConfig::robust() };
+        let shape = ShapeConfig { colinear: false, ..ShapeConfig::paper() };
+        let c = EstimatorConfig::EkfShape(ShapeEkfConfig { ekf: tuned, shape });
+        assert_eq!(c.with_kind("ekf").expect("known"), EstimatorConfig::Ekf(tuned));
+        assert_eq!(c.with_kind("local-ekf").expect("known"), EstimatorConfig::LocalEkf(tuned));
+        assert_eq!(c.with_kind("ekf-shape").expect("known"), c);
+        let back = EstimatorConfig::Ekf(tuned).with_kind("ekf-shape").expect("known");
+        assert_eq!(
+            back,
+            EstimatorConfig::EkfShape(ShapeEkfConfig { ekf: tuned, shape: ShapeConfig::paper() })
+        );
+        assert_eq!(c.with_kind("odometry").expect("known"), EstimatorConfig::Odometry);
+        assert_eq!(
+            EstimatorConfig::Odometry.with_kind("ekf").expect("known"),
+            EstimatorConfig::from_name("ekf").expect("known")
+        );
+        assert!(c.with_kind("ukf").is_err());
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! The configuration of a run ([`RunConfig`], serde, TOML) and its presets.
 
 use segslam_association::{AssociatorConfig, JcbbConfig};
+use segslam_estimators::EkfConfig;
 use segslam_extraction::ExtractionConfig;
 use segslam_geometry::OdometryNoise;
 use serde::{Deserialize, Serialize};
@@ -139,31 +140,56 @@ impl RunConfig {
     }
 
     /// For every real dataset (intel, mit-csail, aces, fr079, fr-clinic, Belgioioso with
-    /// synthetic odometry): chosen on intel and mit-csail only (see `docs/results.md` once
-    /// the experiments are in). Odometry noise per message: 5 % of the distance along the
-    /// motion, 2 % across, 2°/m and 5 % of the rotation in heading, a floor of
-    /// `(1 mm)², (1 mm)², (0.05°)²`; an update after 5 cm or 2° of motion (a robot standing
-    /// still does not re-observe the same walls many times over with correlated errors);
-    /// JCBB with the paper's configuration; the standard EKF; extraction by beam count.
+    /// synthetic odometry): **one parameter set, chosen on intel and mit-csail only** (the
+    /// sweep and its numbers are in `docs/results.md`). Against the simulator preset:
+    /// - odometry noise per message: 5 % of the distance along the motion, 2 % across,
+    ///   5°/m and 10 % of the rotation in heading (real odometry drifts in heading much
+    ///   more than the paper's calibrated model), a floor of `(1 mm)², (1 mm)², (0.05°)²`;
+    /// - an update after 5 cm or 2° of motion (a robot standing still does not re-observe
+    ///   the same walls many times over with correlated errors);
+    /// - extraction by beam count, segments of at least 0.5 m;
+    /// - JCBB with individual gates at 99 % (the paper's 95 % rejects too many true pairings
+    ///   of real, not quite straight walls);
+    /// - the standard EKF (`ekf`: on intel it beats `ekf-shape`, whose perfect constraints
+    ///   lock in the wrong relations of a building that is not all right angles) with real
+    ///   walls' model noise `(σ_y, σ_θ) = (0.1 m, 0.04 rad)` on every observed segment, new
+    ///   features only from segments of at least 1 m that are not compatible with a map
+    ///   feature at 99.99 %.
     #[must_use]
     pub fn real() -> Self {
+        let mut jcbb = JcbbConfig::paper();
+        jcbb.gating.confidence = 0.99;
         Self {
             preset: "real".into(),
             initial_std: [0.0; 3],
-            extraction: ExtractionSettings::default(),
+            extraction: ExtractionSettings {
+                min_length: Some(0.5),
+                ..ExtractionSettings::default()
+            },
             odometry: OdometryModel {
                 noise: OdometryNoise {
                     distance_fraction: 0.05,
                     lateral_fraction: 0.02,
-                    heading_per_meter: 2f64.to_radians(),
-                    heading_fraction: 0.05,
+                    heading_per_meter: 5f64.to_radians(),
+                    heading_fraction: 0.1,
                     floor: [1e-6, 1e-6, 0.05f64.to_radians().powi(2)],
                 },
                 carmen: CarmenOdometry::Auto,
             },
             update: UpdatePolicy { min_distance: 0.05, min_rotation: 2f64.to_radians() },
-            association: AssociatorConfig::Jcbb(JcbbConfig::paper()),
-            estimator: EstimatorConfig::default(),
+            association: AssociatorConfig::Jcbb(jcbb),
+            estimator: EstimatorConfig::Ekf(Self::real_ekf()),
+        }
+    }
+
+    /// The EKF parameters of the [`real`](Self::real) preset.
+    #[must_use]
+    pub fn real_ekf() -> EkfConfig {
+        EkfConfig {
+            segment_model_noise: [0.1, 0.04],
+            min_new_segment_length: 1.0,
+            new_feature_confidence: Some(0.9999),
+            ..EkfConfig::robust()
         }
     }
 
