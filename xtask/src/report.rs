@@ -62,5 +62,7 @@ pub(crate) fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
 
 /// `target/segslam/<sub>` in the workspace, wherever the task runs from.
 pub(crate) fn workspace_target(sub: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("target").join("segslam").join(sub)
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let root = manifest.parent().unwrap_or(manifest);
+    root.join("target").join("segslam").join(sub)
 }

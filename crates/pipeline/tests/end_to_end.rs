@@ -111,22 +111,16 @@ fn odometry_only_reproduces_dead_reckoning_and_its_covariance_is_consistent() {
 }
 
 #[test]
-fn every_estimator_that_exists_runs_and_ekf_shape_says_it_does_not() {
+fn every_estimator_runs() {
     let log = simulate("office", 5);
     for name in EstimatorConfig::NAMES {
         let mut config = RunConfig::simulator();
         config.estimator = EstimatorConfig::from_name(name).expect("known");
-        match Slam::new(config.clone()) {
-            Ok(_) => {
-                let result = run(config, Source::simulated(log.clone()), Some(40));
-                assert!(result.stopped.is_none(), "{name}: {:?}", result.stopped);
-                assert_eq!(result.records.len(), 40);
-            }
-            Err(e) => {
-                assert_eq!(name, "ekf-shape", "{e}");
-                assert!(e.to_string().contains("not built yet"), "{e}");
-            }
-        }
+        let result = run(config, Source::simulated(log.clone()), Some(40));
+        assert!(result.stopped.is_none(), "{name}: {:?}", result.stopped);
+        assert_eq!(result.records.len(), 40);
+        assert_eq!(result.estimator, name);
+        assert!(result.health.as_ref().expect("checked").healthy, "{name}");
     }
     let mut explicit = RunConfig::simulator();
     explicit.estimator = EstimatorConfig::Ekf(EkfConfig::explicit());
@@ -255,4 +249,51 @@ fn a_recorded_mcap_run_is_a_source_again() {
         assert!(x.pose.between(&y.pose).to_vector().norm() < 1e-6, "{} vs {}", x.pose, y.pose);
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The first 500 scans of intel with the real preset and both estimators: no panic, a
+/// bounded number of features, a healthy full covariance, finite estimates, and the
+/// relations among those scans no worse than dead reckoning's. Skips when `SEGSLAM_DATA` is
+/// unset; fails when it is set and intel is missing or broken.
+#[test]
+fn the_first_500_scans_of_intel() {
+    let Some(root) = segslam_io::datasets::data_root() else {
+        println!("skipped: SEGSLAM_DATA is unset (the folder holding the dataset folders)");
+        return;
+    };
+    let d = segslam_io::datasets::Dataset::open(&root, "intel").expect("intel under SEGSLAM_DATA");
+    let relations = d.relations.clone().expect("intel has relations");
+    for name in ["ekf", "ekf-shape"] {
+        let mut config = RunConfig::real();
+        config.estimator = config.estimator.with_kind(name).expect("known");
+        let source =
+            Source::carmen(d.log.clone(), "intel", config.odometry.carmen).expect("a source");
+        let result = run(config, source, Some(500));
+        assert!(result.stopped.is_none(), "{name}: {:?}", result.stopped);
+        assert_eq!(result.records.len(), 500);
+        let summary = RunSummary::new(&result, Some(&relations)).expect("summary");
+        let health = summary.covariance_health.as_ref().expect("checked");
+        let rel = summary.relations.as_ref().expect("relations among the first scans");
+        let odo = summary.relations_odometry.as_ref().expect("dead reckoning's");
+        println!(
+            "intel, 500 scans, {name}: {} features, state {}, relations {:.3} m {:.2}° (n {}), \
+             odometry {:.3} m {:.2}°, smallest eigenvalue {:.2e}",
+            summary.features,
+            summary.state_dim,
+            rel.trans_mean,
+            rel.rot_mean_deg,
+            rel.n,
+            odo.trans_mean,
+            odo.rot_mean_deg,
+            health.min_eigenvalue
+        );
+        assert!(health.healthy && health.full_matrix, "{name}: {health:?}");
+        assert!((10..=120).contains(&summary.features), "{name}: {} features", summary.features);
+        for r in &result.records {
+            assert!(r.robot.is_finite() && r.robot_cov.iter().all(|v| v.is_finite()));
+        }
+        assert!(rel.n >= 20, "{name}: {rel:?}");
+        assert!(rel.rot_mean_deg <= odo.rot_mean_deg, "{name}: {rel:?} vs {odo:?}");
+        assert!(rel.trans_mean <= 2.0 * odo.trans_mean + 0.02, "{name}: {rel:?} vs {odo:?}");
+    }
 }
