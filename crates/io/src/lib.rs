@@ -15,6 +15,7 @@
 //! - [`mod@mcap`] (feature `mcap`): segslam's own channels and `foxglove.LaserScan` JSON
 //!   channels.
 //! - [`tum`]: TUM trajectories.
+//! - [`rblog`]: rb-logs, plain text range-bearing logs of point landmarks (read and write).
 //!
 //! **Out:**
 //! - [`carmen::CarmenWriter`] and [`simlog::write_simulated_log`]: CARMEN logs (`ODOM` +
@@ -53,6 +54,7 @@ mod error;
 pub mod map;
 #[cfg(feature = "mcap")]
 pub mod mcap;
+pub mod rblog;
 pub mod relations;
 pub mod simlog;
 pub mod synth;
