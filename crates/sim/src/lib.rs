@@ -44,7 +44,11 @@
 //! # Ok::<(), segslam_sim::SimError>(())
 //! ```
 //!
-//! **Not built yet:** range-bearing point-landmark logs.
+//! ## Range-bearing point landmarks
+//!
+//! [`rblog`]: a random landmark field, a robot driving laps of a rectangle, odometry and
+//! range-bearing observations with ground truth: the content of an rb-log, which io writes
+//! (`segslam_io::rblog`).
 //!
 //! **Architecture invariant:** this crate never touches the filesystem; worlds are read from
 //! and written to strings, readers and writers that the caller (io, xtask, tests) opens.
@@ -54,6 +58,7 @@ mod error;
 pub mod laser;
 pub mod log;
 pub mod odometry;
+pub mod rblog;
 pub mod trajectory;
 pub mod world;
 pub mod worlds;
