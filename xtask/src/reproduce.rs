@@ -876,7 +876,8 @@ struct MovingStudy {
 
 fn form_index(form: MeasurementForm) -> usize {
     match form {
-        MeasurementForm::Implicit => 0,
+        // Range-bearing applies to point observations only: the implicit form here.
+        MeasurementForm::Implicit | MeasurementForm::RangeBearing => 0,
         MeasurementForm::Explicit => 1,
     }
 }
@@ -1037,7 +1038,9 @@ impl MovingStudy {
             );
         }
         let (name, which) = match form {
-            MeasurementForm::Implicit => ("fig7", "implicit measurement equation"),
+            MeasurementForm::Implicit | MeasurementForm::RangeBearing => {
+                ("fig7", "implicit measurement equation")
+            }
             MeasurementForm::Explicit => ("fig7_explicit", "explicit measurement equation"),
         };
         Ok(Figure {

@@ -99,6 +99,7 @@ mod global_ekf;
 mod health;
 mod local_ekf;
 mod measurement;
+mod range_bearing;
 mod select;
 pub mod shape;
 mod shape_ekf;
@@ -113,8 +114,9 @@ pub use health::CovarianceHealth;
 pub use local_ekf::LocalEkf;
 pub use measurement::{
     ExplicitLinearization, MeasurementForm, MeasurementLinearization, explicit_measurement,
-    linearize_pairing,
+    linearize_pairing, range_bearing_measurement,
 };
+pub use range_bearing::RangeBearing;
 pub use select::EstimatorConfig;
 pub use shape::{RelationLinearization, ShapeConstraint, relation_constraint};
 pub use shape_ekf::ShapeEkf;

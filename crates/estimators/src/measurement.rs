@@ -25,6 +25,13 @@ pub enum MeasurementForm {
     /// position (point) or supporting line `(ρ, φ)` (segment) in the robot frame, with the
     /// innovation `m(ẑ) − m(⊖x̂_R ⊕ x̂_F)` and the observation noise propagated to `m`.
     Explicit,
+    /// Range and bearing: a point observation paired with a point (or oriented point) map
+    /// feature is measured as `z = (r, b)`, the range and bearing of the feature from the
+    /// robot, `h = (r̂ − r, wrap(b̂ − b))` ([`range_bearing_measurement`]); other pairings use
+    /// the implicit form. The observation is a point whose covariance is the range-bearing
+    /// noise propagated to `(x, y)` ([`crate::RangeBearing::observation`]); the model maps
+    /// it back exactly, so `S = H_x P H_xᵀ + R_rb`.
+    RangeBearing,
 }
 
 /// One pairing linearised: `h(p) ≈ h + H_R p_R + H_F p_F + H_E p_E`, where `h` is zero for
@@ -62,8 +69,20 @@ pub fn linearize_pairing(
     base_from_feature: &Pose2,
     feature_kind: FeatureKind,
 ) -> Result<MeasurementLinearization, EstimatorError> {
+    let range_bearing = form == MeasurementForm::RangeBearing
+        && observation.kind == FeatureKind::Point
+        && matches!(feature_kind, FeatureKind::Point | FeatureKind::OrientedPoint);
     let (dim, h, wrt_robot, wrt_feature, wrt_observation) = match form {
-        MeasurementForm::Implicit => {
+        _ if range_bearing => {
+            let l = range_bearing_measurement(
+                base_from_robot,
+                &observation.robot_from_feature,
+                base_from_feature,
+                feature_kind,
+            )?;
+            (l.dim, l.h, l.wrt_robot, l.wrt_feature, l.wrt_observation)
+        }
+        MeasurementForm::Implicit | MeasurementForm::RangeBearing => {
             let l = pairing_constraint(
                 base_from_robot,
                 &observation.robot_from_feature,
@@ -174,6 +193,62 @@ pub fn explicit_measurement(
         wrt_feature: map.bind_columns(&(dm_pred * d_f)),
         wrt_observation: observed.bind_columns(&(-(dm_obs * d_e))),
         flipped,
+    })
+}
+
+/// Range and bearing `m(x) = (√(x² + y²), atan2(y, x))` of a location in the robot frame and
+/// its Jacobian `∂m/∂(x, y, θ)` (padded `2 x 3`), or `None` at range zero.
+fn polar(x: &Pose2) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+    let r2 = x.x * x.x + x.y * x.y;
+    let r = r2.sqrt();
+    if !(r > 1e-9 && r.is_finite()) {
+        return None;
+    }
+    let m = Vector3::new(r, x.y.atan2(x.x), 0.0);
+    let mut j = Matrix3::zeros();
+    j[(0, 0)] = x.x / r;
+    j[(0, 1)] = x.y / r;
+    j[(1, 0)] = -x.y / r2;
+    j[(1, 1)] = x.x / r2;
+    Some((m, j))
+}
+
+/// The range-bearing measurement (see [`MeasurementForm::RangeBearing`]) of a map point
+/// `base_from_feature` (kind `map`: a point or an oriented point) from the robot, against the
+/// observed point `robot_from_obs` (its `x`, `y` in the robot frame), linearised:
+/// `h = (r̂ − r, wrap(b̂ − b))` with `(r̂, b̂)` of `x̂_RF = ⊖x̂_R ⊕ x̂_F` and `(r, b)` of `ẑ`;
+/// the Jacobians as in [`explicit_measurement`] with `m` the polar coordinates.
+///
+/// # Errors
+/// [`EstimatorError::Unsupported`] when the predicted or the observed range is zero (the
+/// bearing is undefined there); [`EstimatorError::Geometry`] for a map kind that is not a
+/// point.
+pub fn range_bearing_measurement(
+    base_from_robot: &Pose2,
+    robot_from_obs: &Pose2,
+    base_from_feature: &Pose2,
+    map: FeatureKind,
+) -> Result<ExplicitLinearization, EstimatorError> {
+    pairing_rows(FeatureKind::Point, map)?;
+    let zero_range = |what: &str| EstimatorError::Unsupported {
+        estimator: "the range-bearing measurement",
+        what: format!("{what} at range zero (its bearing is undefined)"),
+    };
+    let robot_from_feature = base_from_robot.between(base_from_feature);
+    let z = Pose2::new(robot_from_obs.x, robot_from_obs.y, 0.0);
+    let (m_pred, dm_pred) = polar(&robot_from_feature).ok_or_else(|| zero_range("a map point"))?;
+    let (m_obs, dm_obs) = polar(&z).ok_or_else(|| zero_range("an observed point"))?;
+    let h = Vector3::new(m_pred[0] - m_obs[0], angle_diff(m_pred[1], m_obs[1]), 0.0);
+    let d_r = -Pose2::IDENTITY.j_compose_wrt_first(&robot_from_feature);
+    let d_f = robot_from_feature.j_compose_wrt_second();
+    let d_e = z.j_compose_wrt_second();
+    Ok(ExplicitLinearization {
+        dim: 2,
+        h,
+        wrt_robot: FeatureKind::Robot.bind_columns(&(dm_pred * d_r)),
+        wrt_feature: map.bind_columns(&(dm_pred * d_f)),
+        wrt_observation: FeatureKind::Point.bind_columns(&(-(dm_obs * d_e))),
+        flipped: false,
     })
 }
 
@@ -311,6 +386,37 @@ mod tests {
             let fs_back = fs.compose(&Pose2::new(0.0, 0.0, PI));
             check_case(robot, es, K::Segment, fs_back, K::Segment);
         }
+    }
+
+    #[test]
+    fn range_bearing_jacobians_match_finite_differences() {
+        use FeatureKind as K;
+        let h = |r: &Pose2, z: &Pose2, f: &Pose2, k: K| {
+            range_bearing_measurement(r, z, f, k).expect("not at range zero").h
+        };
+        let robots = [Pose2::new(0.3, -1.2, 0.4), Pose2::new(-2.0, 5.0, 3.1), Pose2::IDENTITY];
+        // The last case puts the landmark behind the robot, where the bearing wraps.
+        let seen = [Pose2::new(2.0, -1.0, 0.0), Pose2::new(-3.0, 1e-3, 0.0)];
+        for robot in robots {
+            for z in seen {
+                for k in [K::Point, K::OrientedPoint] {
+                    let f = robot.compose(&z).compose(&Pose2::new(0.05, -0.04, 0.7));
+                    let l = range_bearing_measurement(&robot, &z, &f, k).expect("ok");
+                    assert_eq!(l.dim, 2);
+                    assert!(l.h[1].abs() < 0.1, "wrapped bearing innovation {}", l.h[1]);
+                    let nr = numeric(&|p| h(&perturbed(&robot, K::Robot, p), &z, &f, k), 3, &[1]);
+                    close(&l.wrt_robot, &nr, 2, 3, "range-bearing H_R");
+                    let nf = numeric(&|p| h(&robot, &z, &perturbed(&f, k, p), k), k.dof(), &[1]);
+                    close(&l.wrt_feature, &nf, 2, k.dof(), "range-bearing H_F");
+                    let ne = numeric(&|p| h(&robot, &perturbed(&z, K::Point, p), &f, k), 2, &[1]);
+                    close(&l.wrt_observation, &ne, 2, 2, "range-bearing H_E");
+                }
+            }
+        }
+        let e = range_bearing_measurement(&robots[0], &seen[0], &robots[0], K::Point);
+        assert!(matches!(e, Err(EstimatorError::Unsupported { .. })), "{e:?}");
+        let e = range_bearing_measurement(&robots[0], &seen[0], &robots[1], K::Segment);
+        assert!(matches!(e, Err(EstimatorError::Geometry(_))), "{e:?}");
     }
 
     #[test]
