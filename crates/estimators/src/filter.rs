@@ -3,15 +3,34 @@
 //! covariance of their perturbations in faer.
 //!
 //! Layout of the state: `[p_R (3) | p_E1 (dof_1) | p_E2 (dof_2) | ...]`, each element at its
-//! `offset`. The covariance `P` is kept exactly symmetric (mirrored after every step).
+//! `offset`.
 //!
-//! Written for clarity first, but shaped for speed: all pairings of one update are stacked
-//! into a single rank-k correction `P ← P − K Kᵀ` (`K = P Hᵀ L⁻ᵀ`, `S = L Lᵀ`), the only
-//! `O(N²)` operation of an update, done by one faer product with `Par::Seq`.
+//! ## The fast core
+//!
+//! - **Lower triangle.** The lower triangle of `P` (diagonal included) is the covariance;
+//!   the upper triangle is a mirror that is valid only while `upper_stale` is false. The
+//!   EKF correction touches the lower triangle only; `O(N)` steps (prediction, new
+//!   features, re-centring) write both triangles while the mirror is valid and the lower
+//!   one only once it is stale. Whole-matrix consumers ([`SpMapFilter::covariance`], the
+//!   health check) get an exactly symmetric matrix: `P` itself, or a mirrored copy made on
+//!   demand and cached until the next change; code that works on the full matrix (the
+//!   change of base, shape constraints) calls [`SpMapFilter::sync_upper`] first.
+//! - **One batched update.** All pairings of a step are stacked into one correction:
+//!   `C = P Hᵀ` from the few columns of `P` each pairing involves (the robot's 3 and its
+//!   feature's `dof`: `H` is never formed), `S = H C + N = L Lᵀ` (a small Cholesky),
+//!   `K = C L⁻ᵀ` in place, `p̂ = −K L⁻¹ h`, and the only `O(N²)` operation,
+//!   `P ← P − K Kᵀ` on the lower triangle, by faer's triangular rank-k kernel with
+//!   `Par::Seq`.
+//! - **No allocation per step.** `C`/`K`, `S`, `y` and `p̂` live in a workspace reused
+//!   from step to step (grown when the state or the number of pairings grows).
+//! - **Amortised augmentation.** The covariance's capacity grows by doubling, so that adding
+//!   a feature writes its new rows and columns (`O(N)`) without copying the matrix, except
+//!   at the `O(log N)` reallocations.
 
-use faer::linalg::matmul::matmul;
-use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
-use faer::{Accum, Mat, MatRef, Par, Side};
+use std::sync::OnceLock;
+
+use faer::linalg::matmul::triangular::{BlockStructure, matmul as triangular_matmul};
+use faer::{Accum, Mat, MatRef, Par};
 use nalgebra::{Matrix3, Vector3};
 use segslam_association::joint::individual_distance;
 use segslam_association::{Associator, CompatibilityModel, Hypothesis, Innovation, Pairing};
@@ -49,13 +68,77 @@ pub(crate) struct SpMapFilter {
     /// `x̂_BR`: the robot in the base frame.
     pub(crate) robot: Pose2,
     pub(crate) elements: Vec<Element>,
-    /// Covariance of the stacked perturbations (symmetric).
+    /// Covariance of the stacked perturbations: its lower triangle; the upper one mirrors it
+    /// unless `upper_stale` (see the module docs). Read it with [`SpMapFilter::get`].
     pub(crate) p: Mat<f64>,
+    /// Whether the upper triangle of `p` is out of date.
+    upper_stale: bool,
+    /// The full symmetric covariance while the upper triangle is stale, made on demand.
+    full: OnceLock<Mat<f64>>,
+    /// Row and column capacity reserved for `p`.
+    capacity: usize,
+    /// Buffers of the batched update, reused from step to step.
+    workspace: Workspace,
     /// Measurement form, segment gate, re-centring, which observations become features.
     pub(crate) config: EkfConfig,
     /// `χ²(d, new_feature_confidence)` for `d = 1, 2, 3`.
     new_feature_thresholds: Option<[f64; 3]>,
     next_id: u64,
+}
+
+/// The buffers of [`SpMapFilter::correct`]: kept between steps so that the hot loop does
+/// not allocate once they have grown to the run's sizes.
+#[derive(Debug, Clone, Default)]
+struct Workspace {
+    /// `C = P Hᵀ`, then `K = C L⁻ᵀ` in place (`n x m`, column-major).
+    k: Vec<f64>,
+    /// `S`, then its Cholesky factor `L` in the lower triangle (`m x m`, column-major).
+    s: Vec<f64>,
+    /// `h`, then `y = L⁻¹ h`.
+    y: Vec<f64>,
+    /// The correction `p̂ = −K y`.
+    dp: Vec<f64>,
+    /// Per stacked row: the columns of `P` it involves and its `H` entries there.
+    rows: Vec<RowJacobian>,
+}
+
+/// One row of the stacked `H`: nonzero only at the robot's 3 columns and at one element's
+/// `dof` columns.
+#[derive(Debug, Clone, Copy, Default)]
+struct RowJacobian {
+    /// `H_R` row.
+    robot: [f64; 3],
+    /// First column of the element.
+    offset: usize,
+    /// The element's dof.
+    dof: usize,
+    /// `H_F` row (first `dof` entries).
+    feature: [f64; 3],
+}
+
+/// Cholesky factorisation in place of the `m x m` column-major symmetric `a` (lower
+/// triangle read and overwritten with `L`); `Err(k)` at the first pivot `k` that is not
+/// positive.
+fn cholesky_in_place(a: &mut [f64], m: usize) -> Result<(), usize> {
+    for j in 0..m {
+        let mut d = a[j * m + j];
+        for k in 0..j {
+            d -= a[k * m + j] * a[k * m + j];
+        }
+        if !(d > 0.0 && d.is_finite()) {
+            return Err(j);
+        }
+        let d = d.sqrt();
+        a[j * m + j] = d;
+        for i in j + 1..m {
+            let mut v = a[j * m + i];
+            for k in 0..j {
+                v -= a[k * m + i] * a[k * m + j];
+            }
+            a[j * m + i] = v / d;
+        }
+    }
+    Ok(())
 }
 
 impl SpMapFilter {
@@ -87,6 +170,10 @@ impl SpMapFilter {
             robot: initial.mean,
             elements: Vec::new(),
             p: Mat::from_fn(3, 3, |i, j| prr[(i, j)]),
+            upper_stale: false,
+            full: OnceLock::new(),
+            capacity: 3,
+            workspace: Workspace::default(),
             config: *config,
             new_feature_thresholds,
             next_id: 0,
@@ -101,7 +188,7 @@ impl SpMapFilter {
     /// sits at the origin with zero covariance (the local EKF).
     pub(crate) fn add_anchor(&mut self) {
         let n = self.dim();
-        self.p.resize_with(n + 3, n + 3, |_, _| 0.0);
+        self.grow(3);
         self.elements.push(Element {
             kind: FeatureKind::Robot,
             estimate: Pose2::IDENTITY,
@@ -122,12 +209,68 @@ impl SpMapFilter {
         (0..self.elements.len()).filter(|&i| !self.elements[i].anchor).collect()
     }
 
+    /// `P[i, j]`, read from the lower triangle.
+    #[inline]
+    pub(crate) fn get(&self, i: usize, j: usize) -> f64 {
+        if i >= j { self.p[(i, j)] } else { self.p[(j, i)] }
+    }
+
+    /// Sets `P[i, j]` and `P[j, i]`: the lower triangle, and the upper one while it is a
+    /// valid mirror.
+    #[inline]
+    fn set(&mut self, i: usize, j: usize, v: f64) {
+        let (a, b) = if i >= j { (i, j) } else { (j, i) };
+        self.p[(a, b)] = v;
+        if !self.upper_stale {
+            self.p[(b, a)] = v;
+        }
+    }
+
+    /// Forgets the cached full covariance: `p` is about to change.
+    fn touch(&mut self) {
+        self.full.take();
+    }
+
+    /// Grows the state by `d` zero rows and columns, the capacity by doubling (amortised:
+    /// the matrix is copied only when the capacity runs out).
+    fn grow(&mut self, d: usize) {
+        self.touch();
+        let n = self.dim();
+        if n + d > self.capacity {
+            let capacity = (n + d).max(2 * self.capacity).max(32);
+            self.p.reserve(capacity, capacity);
+            self.capacity = capacity;
+        }
+        self.p.resize_with(n + d, n + d, |_, _| 0.0);
+    }
+
+    /// Makes the upper triangle a valid mirror of the lower one again (`O(N²)`, in cache
+    /// blocks), for code that works on the full matrix.
+    pub(crate) fn sync_upper(&mut self) {
+        if !self.upper_stale {
+            return;
+        }
+        self.touch();
+        const B: usize = 64;
+        let n = self.dim();
+        for jb in (0..n).step_by(B) {
+            for ib in (jb..n).step_by(B) {
+                for j in jb..(jb + B).min(n) {
+                    for i in ib.max(j + 1)..(ib + B).min(n) {
+                        self.p[(j, i)] = self.p[(i, j)];
+                    }
+                }
+            }
+        }
+        self.upper_stale = false;
+    }
+
     /// The 3x3 block `P[a.., b..]` (padded with zeros outside `da x db`).
     fn block(&self, a: usize, da: usize, b: usize, db: usize) -> Matrix3<f64> {
         let mut m = Matrix3::zeros();
         for i in 0..da {
             for j in 0..db {
-                m[(i, j)] = self.p[(a + i, b + j)];
+                m[(i, j)] = self.get(a + i, b + j);
             }
         }
         m
@@ -143,12 +286,18 @@ impl SpMapFilter {
         let n = self.dim();
         let ok = self.robot.is_finite()
             && self.elements.iter().all(|e| e.estimate.is_finite())
-            && (0..n).all(|j| rows.clone().all(|i| self.p[(i, j)].is_finite()));
+            && (0..n).all(|j| rows.clone().all(|i| self.get(i, j).is_finite()));
         if ok { Ok(()) } else { Err(EstimatorError::Diverged { step }) }
     }
 
-    /// Mirrors the lower triangle onto the upper one after averaging: exact symmetry.
+    /// Exact symmetry of the full matrix: the two triangles averaged (after a full-matrix
+    /// operation), or the lower one mirrored if the upper one is stale.
     pub(crate) fn symmetrize(&mut self) {
+        self.touch();
+        if self.upper_stale {
+            self.sync_upper();
+            return;
+        }
         let n = self.dim();
         for j in 0..n {
             for i in j + 1..n {
@@ -168,13 +317,14 @@ impl SpMapFilter {
         let j = u.j_transfer();
         let rot = u.inverse().j_compose_wrt_second();
         let qd = rot * q * rot.transpose();
+        self.touch();
         let n = self.dim();
+        // P_RX ← J P_RX: the robot columns' lower part (contiguous), mirrored while valid.
         for c in 3..n {
-            let col = Vector3::new(self.p[(0, c)], self.p[(1, c)], self.p[(2, c)]);
+            let col = Vector3::new(self.p[(c, 0)], self.p[(c, 1)], self.p[(c, 2)]);
             let new = j * col;
             for r in 0..3 {
-                self.p[(r, c)] = new[r];
-                self.p[(c, r)] = new[r];
+                self.set(c, r, new[r]);
             }
         }
         let prr = symmetrize3(&(j * self.block(0, 3, 0, 3) * j.transpose() + qd));
@@ -238,93 +388,173 @@ impl SpMapFilter {
     /// `C = P H_xᵀ`, `S = H_x C + N = L Lᵀ`, `K = C L⁻ᵀ`, `p̂ = −K L⁻¹ h`, `P ← P − K Kᵀ`;
     /// then `x̂ ← x̂ ⊕ Bᵀ p̂` for the robot and every element. Returns `(hᵀ S⁻¹ h, dim h)`.
     ///
-    /// The state is unchanged if `S` is not positive definite.
-    #[allow(non_snake_case, reason = "the paper's symbols")]
+    /// `C` is read from the robot's and each paired element's columns of `P` only; the
+    /// downdate touches the lower triangle only (see the module docs); the buffers are the
+    /// filter's workspace. The state is unchanged if `S` is not positive definite.
     pub(crate) fn correct(
         &mut self,
         pairings: &[(usize, MeasurementLinearization)],
     ) -> Result<(f64, usize), EstimatorError> {
-        let n = self.dim();
         let m: usize = pairings.iter().map(|(_, l)| l.dim).sum();
         if m == 0 {
             return Ok((0.0, 0));
         }
-        // C = P H_xᵀ (n x m); H_x is zero outside the robot and the paired feature.
-        let mut C = Mat::<f64>::zeros(n, m);
-        let mut row0 = 0;
+        let mut ws = std::mem::take(&mut self.workspace);
+        let out = self.correct_with(pairings, m, &mut ws);
+        self.workspace = ws;
+        out
+    }
+
+    #[allow(non_snake_case, reason = "the paper's symbols")]
+    fn correct_with(
+        &mut self,
+        pairings: &[(usize, MeasurementLinearization)],
+        m: usize,
+        ws: &mut Workspace,
+    ) -> Result<(f64, usize), EstimatorError> {
+        let n = self.dim();
+        // The stacked rows of H_x, sparse: the robot's 3 columns and one element's.
+        ws.rows.clear();
+        ws.y.clear();
         for (e, l) in pairings {
             let el = &self.elements[*e];
-            let (fo, fd) = (el.offset, el.kind.dof());
             for r in 0..l.dim {
-                for i in 0..n {
-                    let mut acc = 0.0;
-                    for k in 0..3 {
-                        acc += self.p[(i, k)] * l.wrt_robot[(r, k)];
-                    }
-                    for k in 0..fd {
-                        acc += self.p[(i, fo + k)] * l.wrt_feature[(r, k)];
-                    }
-                    C[(i, row0 + r)] = acc;
+                let mut row =
+                    RowJacobian { offset: el.offset, dof: el.kind.dof(), ..RowJacobian::default() };
+                for k in 0..3 {
+                    row.robot[k] = l.wrt_robot[(r, k)];
+                    row.feature[k] = l.wrt_feature[(r, k)];
                 }
+                ws.rows.push(row);
+                ws.y.push(l.h[r]);
             }
-            row0 += l.dim;
         }
-        // S = H_x C + N, with the observation noises independent (block diagonal N).
-        let mut S = Mat::<f64>::zeros(m, m);
-        let mut h = Mat::<f64>::zeros(m, 1);
-        let mut ra = 0;
-        for (e, l) in pairings {
-            let el = &self.elements[*e];
-            let (fo, fd) = (el.offset, el.kind.dof());
-            for r in 0..l.dim {
-                h[(ra + r, 0)] = l.h[r];
-                for col in 0..m {
-                    let mut acc = 0.0;
-                    for k in 0..3 {
-                        acc += l.wrt_robot[(r, k)] * C[(k, col)];
-                    }
-                    for k in 0..fd {
-                        acc += l.wrt_feature[(r, k)] * C[(fo + k, col)];
-                    }
-                    S[(ra + r, col)] = acc;
+        // C = P H_xᵀ (n x m), column q from the columns of P that row q involves: the lower
+        // part of column c is contiguous, the part above the diagonal is row c.
+        ws.k.clear();
+        ws.k.resize(n * m, 0.0);
+        for (q, row) in ws.rows.iter().enumerate() {
+            let out = &mut ws.k[q * n..(q + 1) * n];
+            let sources = (0..3)
+                .map(|k| (k, row.robot[k]))
+                .chain((0..row.dof).map(|k| (row.offset + k, row.feature[k])));
+            for (c, w) in sources {
+                if w == 0.0 {
+                    continue;
                 }
-                for c in 0..l.dim {
-                    S[(ra + r, ra + c)] += l.noise[(r, c)];
+                for (i, o) in out.iter_mut().enumerate().take(c) {
+                    *o += w * self.p[(c, i)];
+                }
+                match self.p.col(c).try_as_col_major() {
+                    Some(col) => {
+                        let col = col.as_slice();
+                        for (o, v) in out[c..].iter_mut().zip(&col[c..]) {
+                            *o += w * v;
+                        }
+                    }
+                    None => {
+                        for (i, o) in out.iter_mut().enumerate().skip(c) {
+                            *o += w * self.p[(i, c)];
+                        }
+                    }
                 }
             }
-            ra += l.dim;
+        }
+        // S = H_x C + N (m x m), the observation noises independent (block diagonal N).
+        ws.s.clear();
+        ws.s.resize(m * m, 0.0);
+        for col in 0..m {
+            let c = &ws.k[col * n..(col + 1) * n];
+            for (q, row) in ws.rows.iter().enumerate() {
+                let mut acc = 0.0;
+                for k in 0..3 {
+                    acc += row.robot[k] * c[k];
+                }
+                for k in 0..row.dof {
+                    acc += row.feature[k] * c[row.offset + k];
+                }
+                ws.s[col * m + q] = acc;
+            }
+        }
+        let mut q0 = 0;
+        for (_, l) in pairings {
+            for r in 0..l.dim {
+                for c in 0..l.dim {
+                    ws.s[(q0 + c) * m + q0 + r] += l.noise[(r, c)];
+                }
+            }
+            q0 += l.dim;
         }
         for j in 0..m {
             for i in j + 1..m {
-                let v = 0.5 * (S[(i, j)] + S[(j, i)]);
-                S[(i, j)] = v;
-                S[(j, i)] = v;
+                let v = 0.5 * (ws.s[j * m + i] + ws.s[i * m + j]);
+                ws.s[j * m + i] = v;
+                ws.s[i * m + j] = v;
             }
         }
-        let llt = S.llt(Side::Lower).map_err(|e| EstimatorError::NotPositiveDefinite {
+        cholesky_in_place(&mut ws.s, m).map_err(|k| EstimatorError::NotPositiveDefinite {
             what: "innovation covariance S",
-            why: format!("Cholesky failed ({e:?}) for {} pairing(s)", pairings.len()),
+            why: format!(
+                "Cholesky failed (pivot {k} of {m} not positive) for {} pairing(s)",
+                pairings.len()
+            ),
         })?;
-        let L = llt.L();
-        // Kᵀ = L⁻¹ Cᵀ and y = L⁻¹ h: never an explicit inverse.
-        let mut Kt = C.transpose().to_owned();
-        solve_lower_triangular_in_place(L, Kt.as_mut(), Par::Seq);
-        solve_lower_triangular_in_place(L, h.as_mut(), Par::Seq);
+        let L = |i: usize, j: usize| ws.s[j * m + i];
+        // K = C L⁻ᵀ in place, column by column: K_j = (C_j − Σ_{k<j} L_jk K_k) / L_jj; and
+        // y = L⁻¹ h. Never an explicit inverse.
+        for j in 0..m {
+            let (done, rest) = ws.k.split_at_mut(j * n);
+            let kj = &mut rest[..n];
+            for k in 0..j {
+                let l = L(j, k);
+                if l != 0.0 {
+                    let kk = &done[k * n..(k + 1) * n];
+                    for (a, b) in kj.iter_mut().zip(kk) {
+                        *a -= l * b;
+                    }
+                }
+            }
+            let d = 1.0 / L(j, j);
+            for a in kj.iter_mut() {
+                *a *= d;
+            }
+            let mut v = ws.y[j];
+            for k in 0..j {
+                v -= L(j, k) * ws.y[k];
+            }
+            ws.y[j] = v / L(j, j);
+        }
         // P − K Kᵀ and the correction are finite if K and y are (P was): an O(N m) check,
         // made before anything changes.
-        let finite = (0..n).all(|j| (0..m).all(|i| Kt[(i, j)].is_finite()))
-            && (0..m).all(|i| h[(i, 0)].is_finite());
-        if !finite {
+        if !(ws.k.iter().all(|v| v.is_finite()) && ws.y.iter().all(|v| v.is_finite())) {
             return Err(EstimatorError::Diverged { step: "update" });
         }
-        let nis: f64 = (0..m).map(|i| h[(i, 0)] * h[(i, 0)]).sum();
+        let nis: f64 = ws.y.iter().map(|v| v * v).sum();
         // p̂ = −K y.
-        let mut dp = Mat::<f64>::zeros(n, 1);
-        matmul(dp.as_mut(), Accum::Replace, Kt.transpose(), h.as_ref(), -1.0, Par::Seq);
-        // P ← P − K Kᵀ: a symmetric rank-m downdate, then exact symmetry.
-        matmul(self.p.as_mut(), Accum::Add, Kt.transpose(), Kt.as_ref(), -1.0, Par::Seq);
-        self.symmetrize();
-        let d: Vec<f64> = (0..n).map(|i| dp[(i, 0)]).collect();
+        ws.dp.clear();
+        ws.dp.resize(n, 0.0);
+        for j in 0..m {
+            let yj = ws.y[j];
+            for (d, k) in ws.dp.iter_mut().zip(&ws.k[j * n..(j + 1) * n]) {
+                *d -= k * yj;
+            }
+        }
+        // P ← P − K Kᵀ: a symmetric rank-m downdate of the lower triangle.
+        self.touch();
+        let K = MatRef::from_column_major_slice(&ws.k[..], n, m);
+        triangular_matmul(
+            self.p.as_mut(),
+            BlockStructure::TriangularLower,
+            Accum::Add,
+            K,
+            BlockStructure::Rectangular,
+            K.transpose(),
+            BlockStructure::Rectangular,
+            -1.0,
+            Par::Seq,
+        );
+        self.upper_stale = true;
+        let d = &ws.dp;
         self.robot = apply_perturbation(&self.robot, FeatureKind::Robot, &d[0..3])?;
         for el in &mut self.elements {
             let dof = el.kind.dof();
@@ -371,20 +601,25 @@ impl SpMapFilter {
         let slide = Pose2::new(t, 0.0, 0.0);
         let j = FeatureKind::Segment.self_binding(&slide)?;
         let (o, n) = (el.offset, self.dim());
-        // Rows, then columns: the diagonal block becomes J P_FF Jᵀ.
-        for c in 0..n {
-            let (p0, p1) = (self.p[(o, c)], self.p[(o + 1, c)]);
-            self.p[(o, c)] = j[(0, 0)] * p0 + j[(0, 1)] * p1;
-            self.p[(o + 1, c)] = j[(1, 0)] * p0 + j[(1, 1)] * p1;
+        self.touch();
+        // The feature's rows (and, mirrored, columns) become J P_F·; its diagonal block
+        // J P_FF Jᵀ.
+        for c in (0..n).filter(|&c| c != o && c != o + 1) {
+            let (p0, p1) = (self.get(o, c), self.get(o + 1, c));
+            self.set(o, c, j[(0, 0)] * p0 + j[(0, 1)] * p1);
+            self.set(o + 1, c, j[(1, 0)] * p0 + j[(1, 1)] * p1);
         }
-        for r in 0..n {
-            let (p0, p1) = (self.p[(r, o)], self.p[(r, o + 1)]);
-            self.p[(r, o)] = p0 * j[(0, 0)] + p1 * j[(0, 1)];
-            self.p[(r, o + 1)] = p0 * j[(1, 0)] + p1 * j[(1, 1)];
-        }
-        let v = 0.5 * (self.p[(o, o + 1)] + self.p[(o + 1, o)]);
-        self.p[(o, o + 1)] = v;
-        self.p[(o + 1, o)] = v;
+        let jj = j.fixed_view::<2, 2>(0, 0);
+        let pff = nalgebra::Matrix2::new(
+            self.get(o, o),
+            self.get(o, o + 1),
+            self.get(o + 1, o),
+            self.get(o + 1, o + 1),
+        );
+        let block = jj * pff * jj.transpose();
+        self.set(o, o, block[(0, 0)]);
+        self.set(o + 1, o + 1, block[(1, 1)]);
+        self.set(o + 1, o, 0.5 * (block[(0, 1)] + block[(1, 0)]));
         let el = &mut self.elements[e];
         el.estimate = el.estimate.compose(&slide);
         el.extent = Some((a - t, b - t));
@@ -398,13 +633,12 @@ impl SpMapFilter {
         let jac = new_feature_jacobians(&self.robot, &obs.robot_from_feature, obs.kind, obs.kind)?;
         let (n, d) = (self.dim(), jac.dof);
         let g_r = jac.wrt_robot;
-        self.p.resize_with(n + d, n + d, |_, _| 0.0);
+        self.grow(d);
         for c in 0..n {
-            let col = Vector3::new(self.p[(0, c)], self.p[(1, c)], self.p[(2, c)]);
+            let col = Vector3::new(self.get(0, c), self.get(1, c), self.get(2, c));
             let new = g_r * col;
             for r in 0..d {
-                self.p[(n + r, c)] = new[r];
-                self.p[(c, n + r)] = new[r];
+                self.set(n + r, c, new[r]);
             }
         }
         let pff = symmetrize3(
@@ -412,8 +646,8 @@ impl SpMapFilter {
                 + jac.wrt_observation * obs.cov * jac.wrt_observation.transpose()),
         );
         for r in 0..d {
-            for c in 0..d {
-                self.p[(n + r, n + c)] = pff[(r, c)];
+            for c in 0..=r {
+                self.set(n + r, n + c, pff[(r, c)]);
             }
         }
         let id = FeatureId(self.next_id);
@@ -439,8 +673,11 @@ impl SpMapFilter {
         let el = self.elements.remove(k);
         let (o, d, n) = (el.offset, el.kind.dof(), self.dim());
         let keep = |i: usize| if i < o { i } else { i + d };
-        let old = std::mem::replace(&mut self.p, Mat::zeros(0, 0));
-        self.p = Mat::from_fn(n - d, n - d, |i, j| old[(keep(i), keep(j))]);
+        self.touch();
+        let p = Mat::from_fn(n - d, n - d, |i, j| self.get(keep(i), keep(j)));
+        self.p = p;
+        self.upper_stale = false;
+        self.capacity = n - d;
         for e in &mut self.elements {
             if e.offset > o {
                 e.offset -= d;
@@ -454,6 +691,8 @@ impl SpMapFilter {
     /// `p'_E = p_E + A_E p_R`, `A_E = −B_E J_{x̂_B'E}`; the robot becomes the origin with zero
     /// covariance. `P' = T P Tᵀ`, done as a row pass and a column pass (`O(N²)`).
     pub(crate) fn change_base_to_robot(&mut self) -> Result<(), EstimatorError> {
+        self.sync_upper();
+        self.touch();
         let n = self.dim();
         let robot = self.robot;
         let mut a = Vec::with_capacity(self.elements.len());
@@ -660,7 +899,7 @@ impl SpMapFilter {
 
     /// The health of the full covariance (`O(N³)`).
     pub(crate) fn health(&self) -> CovarianceHealth {
-        CovarianceHealth::of(self.p.as_ref())
+        CovarianceHealth::of(self.covariance())
     }
 
     /// The robot rows of the Kalman gain for pairing `obs` with element `e`,
@@ -695,9 +934,16 @@ impl SpMapFilter {
         Ok(w)
     }
 
-    /// The full covariance (for inspection and tests).
+    /// The full, exactly symmetric covariance (for inspection and tests): `P` itself while
+    /// its upper triangle is valid, otherwise a mirrored copy made once and kept until the
+    /// state changes.
     pub(crate) fn covariance(&self) -> MatRef<'_, f64> {
-        self.p.as_ref()
+        if !self.upper_stale {
+            return self.p.as_ref();
+        }
+        self.full
+            .get_or_init(|| Mat::from_fn(self.dim(), self.dim(), |i, j| self.get(i, j)))
+            .as_ref()
     }
 }
 

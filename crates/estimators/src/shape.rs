@@ -302,6 +302,7 @@ impl SpMapFilter {
         new: &[usize],
         gates: &ShapeGates,
     ) -> Result<Vec<ShapeConstraint>, EstimatorError> {
+        self.sync_upper(); // this module reads and updates the full matrix
         let cfg = &gates.config;
         let relations = cfg.relations();
         let length = |e: usize| self.elements[e].extent.map_or(0.0, |(a, b)| b - a);
