@@ -20,7 +20,7 @@
 //!
 //! let sensor = RangeBearing::new(0.05, 0.01)?;
 //! let start = Gaussian::new(Pose2::IDENTITY, Matrix3::zeros())?;
-//! let mut ekf = GlobalEkf::new(EkfConfig::range_bearing(), &start)?;
+//! let mut ekf = GlobalEkf::new(EkfConfig::range_bearing_known(), &start)?;
 //! ekf.update(&[sensor.observation(5.0, 0.3, Some(42))?], &KnownCorrespondences)?;
 //! ekf.predict(&Pose2::new(0.5, 0.0, 0.0), &Matrix3::from_diagonal_element(1e-4))?;
 //! let report = ekf.update(&[sensor.observation(4.52, 0.33, Some(42))?], &KnownCorrespondences)?;
@@ -107,11 +107,22 @@ impl RangeBearing {
 }
 
 impl EkfConfig {
-    /// The EKF for range-bearing point landmarks: [`paper`](Self::paper) with
-    /// [`MeasurementForm::RangeBearing`] (every unpaired observation becomes a landmark, as
-    /// in the standard EKF-SLAM).
+    /// The EKF for range-bearing point landmarks: [`robust`](Self::robust) with
+    /// [`MeasurementForm::RangeBearing`]. The duplicate guard matters here as for segments: a
+    /// gate at `α = 0.95` rejects 5 % of correct pairings, and without the guard each of them
+    /// becomes a second copy of its landmark (`tests/range_bearing.rs`: NN maps 264
+    /// landmarks for 103 seen). With known correspondences the guard only loses landmarks:
+    /// use [`range_bearing_known`](Self::range_bearing_known).
     #[must_use]
     pub fn range_bearing() -> Self {
+        Self { measurement: MeasurementForm::RangeBearing, ..Self::robust() }
+    }
+
+    /// [`range_bearing`](Self::range_bearing) without the duplicate guard, for known
+    /// correspondences: every unpaired observation becomes a landmark (the standard EKF-SLAM,
+    /// paper Eq. 13).
+    #[must_use]
+    pub fn range_bearing_known() -> Self {
         Self { measurement: MeasurementForm::RangeBearing, ..Self::paper() }
     }
 }
