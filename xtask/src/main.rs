@@ -10,6 +10,7 @@ mod demo;
 mod eval;
 mod mapplot;
 mod plot;
+mod rbrun;
 mod report;
 mod reproduce;
 mod run;
@@ -38,14 +39,22 @@ enum Task {
     Reproduce(reproduce::ReproduceArgs),
     /// Simulate a built-in world and write a CARMEN log with ground truth.
     Sim(sim::SimArgs),
+    /// Simulate a range-bearing point-landmark run and write it as an rb-log.
+    Rbsim(rbrun::RbSimArgs),
     /// Evaluate a trajectory against a relations file (Kümmerle et al. 2009).
     Eval(eval::EvalArgs),
 }
 
 impl Task {
     /// Every task with whether it is built yet and, if not, the issue that builds it.
-    const ALL: &'static [(&'static str, Option<&'static str>)] =
-        &[("demo", None), ("run", None), ("reproduce", None), ("sim", None), ("eval", None)];
+    const ALL: &'static [(&'static str, Option<&'static str>)] = &[
+        ("demo", None),
+        ("run", None),
+        ("reproduce", None),
+        ("sim", None),
+        ("rbsim", None),
+        ("eval", None),
+    ];
 }
 
 fn list_tasks() {
@@ -69,6 +78,7 @@ fn main() -> Result<()> {
         Some(Task::Run(args)) => run::run(&args),
         Some(Task::Reproduce(args)) => reproduce::run(&args),
         Some(Task::Sim(args)) => sim::run(&args),
+        Some(Task::Rbsim(args)) => rbrun::sim(&args),
         Some(Task::Eval(args)) => eval::run(&args),
     }
 }

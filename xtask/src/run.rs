@@ -751,6 +751,11 @@ pub(crate) fn check_finished(finished: &Finished) -> Result<()> {
 
 /// Runs `cargo xtask run`.
 pub(crate) fn run(args: &RunArgs) -> Result<()> {
+    if let Some(path) =
+        args.input.as_deref().filter(|p| p.extension().is_some_and(|e| e == "rblog"))
+    {
+        return crate::rbrun::run(args, path);
+    }
     let prepared = prepare(args)?;
     if args.print_config {
         print!("{}", prepared.config.to_toml()?);
