@@ -1,0 +1,85 @@
+//! The fast EKF core against the physical limit: `ekf/update/<state_dim>` is one batched
+//! update of a realistic step (14 range-bearing observations of mapped landmarks, known
+//! ids: association, linearisation and the correction, through [`Estimator::update`]);
+//! `ekf/memory_floor/<state_dim>` is one plain pass over the same covariance triangle
+//! (every element of the lower triangle read and written once, column by column), the
+//! memory traffic no update of a dense covariance can avoid. `ekf/predict/<state_dim>` is
+//! the prediction (`O(N)`).
+//!
+//! ```text
+//! cargo bench -p segslam-benches --bench ekf -- --warm-up-time 1 --measurement-time 3
+//! ```
+
+use std::hint::black_box;
+
+use criterion::{BenchmarkId, criterion_main};
+use nalgebra::Matrix3;
+use segslam_association::KnownCorrespondences;
+use segslam_estimators::{EkfConfig, Estimator, GlobalEkf, RangeBearing};
+use segslam_geometry::{Gaussian, Observation, Pose2};
+
+/// Observations per step (the issue's whole run has about 14).
+const PER_STEP: usize = 14;
+
+/// A range-bearing observation of landmark `i` of `n`, on rings 2 to 6 m around the robot.
+fn reading(sensor: &RangeBearing, i: usize, n: usize) -> Observation {
+    let a = i as f64 * std::f64::consts::TAU / n as f64 * 7.0;
+    let r = 2.0 + (i % 5) as f64;
+    sensor.observation(r, segslam_geometry::wrap_angle(a), Some(i as u64)).expect("valid")
+}
+
+/// A filter whose state has dimension `3 + 2 * landmarks`, mapped in batches of 50 with
+/// motion in between (a correlated covariance, as in a run).
+fn mapped(landmarks: usize, sensor: &RangeBearing) -> GlobalEkf {
+    let start = Gaussian::new(Pose2::IDENTITY, Matrix3::zeros()).expect("valid");
+    let mut ekf = GlobalEkf::new(EkfConfig::range_bearing_known(), &start).expect("ekf");
+    let q = Matrix3::from_diagonal(&[1e-4, 2.5e-5, 1e-5].into());
+    let all: Vec<Observation> = (0..landmarks).map(|i| reading(sensor, i, landmarks)).collect();
+    for chunk in all.chunks(50) {
+        ekf.predict(&Pose2::new(0.0, 0.0, 0.0), &q).expect("predict");
+        ekf.update(chunk, &KnownCorrespondences).expect("map");
+    }
+    ekf
+}
+
+fn benches() {
+    let mut c = segslam_benches::criterion();
+    let sensor = RangeBearing::new(0.05, 0.5f64.to_radians()).expect("sensor");
+    for n in [300usize, 1000, 2000] {
+        let landmarks = (n - 3) / 2;
+        let mut ekf = mapped(landmarks, &sensor);
+        let dim = ekf.state_dim();
+        let step: Vec<Observation> =
+            (0..PER_STEP).map(|k| reading(&sensor, k * landmarks / PER_STEP, landmarks)).collect();
+        let mut group = c.benchmark_group("ekf/update");
+        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| ekf.update(black_box(&step), &KnownCorrespondences).expect("update"));
+        });
+        group.finish();
+        let mut group = c.benchmark_group("ekf/predict");
+        let q = Matrix3::from_diagonal(&[1e-6, 1e-6, 1e-7].into());
+        let u = Pose2::new(0.1, 0.0, 0.0);
+        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| ekf.predict(black_box(&u), &q).expect("predict"));
+        });
+        group.finish();
+        // The same triangle, column-major `dim x dim`.
+        let mut p = vec![1.0f64; dim * dim];
+        let mut group = c.benchmark_group("ekf/memory_floor");
+        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| {
+                for j in 0..dim {
+                    for v in &mut p[j * dim + j..(j + 1) * dim] {
+                        *v = *v * 0.999_999_9 + 1e-12;
+                    }
+                }
+                black_box(&mut p);
+            });
+        });
+        group.finish();
+        assert_eq!(dim, 3 + 2 * landmarks, "state dimension {dim} for {n}");
+    }
+    c.final_summary();
+}
+
+criterion_main!(benches);
