@@ -381,7 +381,7 @@ impl StepHook for McapHook {
         if let Some(p) = r.reference {
             rec.reference(r.timestamp, &p).map_err(|e| e.to_string())?;
         }
-        if self.map_every > 0 && r.index % self.map_every == 0 {
+        if self.map_every > 0 && r.index.is_multiple_of(self.map_every) {
             let map =
                 map_snapshot(&view.estimator.features(), r.timestamp).map_err(|e| e.to_string())?;
             rec.map(&map).map_err(|e| e.to_string())?;
@@ -402,7 +402,7 @@ impl StepHook for Progress {
 
     fn on_step(&mut self, view: &StepView<'_>) -> Result<(), String> {
         self.bar.inc(1);
-        if view.record.index % 10 == 0 {
+        if view.record.index.is_multiple_of(10) {
             self.bar.set_message(format!(
                 "{} features, state {}",
                 view.record.features, view.record.state_dim

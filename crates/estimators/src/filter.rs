@@ -29,8 +29,9 @@
 
 use std::sync::OnceLock;
 
-use faer::linalg::matmul::triangular::{BlockStructure, matmul as triangular_matmul};
-use faer::{Accum, Mat, MatRef, Par};
+use faer::linalg::matmul::matmul;
+use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
+use faer::{Accum, Mat, MatMut, MatRef, Par};
 use nalgebra::{Matrix3, Vector3};
 use segslam_association::joint::individual_distance;
 use segslam_association::{Associator, CompatibilityModel, Hypothesis, Innovation, Pairing};
@@ -100,7 +101,16 @@ struct Workspace {
     dp: Vec<f64>,
     /// Per stacked row: the columns of `P` it involves and its `H` entries there.
     rows: Vec<RowJacobian>,
+    /// The columns of `P` the stacked `H` involves, sorted.
+    cols: Vec<usize>,
+    /// Those columns of `P` (`n x cols`, column-major).
+    g: Vec<f64>,
+    /// `H` at those columns, transposed (`cols x m`, column-major).
+    hg: Vec<f64>,
 }
+
+/// Width of the column panels of the rank-k downdate.
+const PANEL: usize = 64;
 
 /// One row of the stacked `H`: nonzero only at the robot's 3 columns and at one element's
 /// `dof` columns.
@@ -120,22 +130,26 @@ struct RowJacobian {
 /// triangle read and overwritten with `L`); `Err(k)` at the first pivot `k` that is not
 /// positive.
 fn cholesky_in_place(a: &mut [f64], m: usize) -> Result<(), usize> {
+    // Right-looking, column by column: every inner loop runs down a contiguous column.
     for j in 0..m {
-        let mut d = a[j * m + j];
-        for k in 0..j {
-            d -= a[k * m + j] * a[k * m + j];
-        }
+        let d = a[j * m + j];
         if !(d > 0.0 && d.is_finite()) {
             return Err(j);
         }
         let d = d.sqrt();
         a[j * m + j] = d;
         for i in j + 1..m {
-            let mut v = a[j * m + i];
-            for k in 0..j {
-                v -= a[k * m + i] * a[k * m + j];
+            a[j * m + i] /= d;
+        }
+        for k in j + 1..m {
+            let (left, right) = a.split_at_mut(k * m);
+            let lj = &left[j * m..(j + 1) * m];
+            let f = lj[k];
+            if f != 0.0 {
+                for (x, l) in right[k..m].iter_mut().zip(&lj[k..m]) {
+                    *x -= l * f;
+                }
             }
-            a[j * m + i] = v / d;
         }
     }
     Ok(())
@@ -429,51 +443,76 @@ impl SpMapFilter {
                 ws.y.push(l.h[r]);
             }
         }
-        // C = P H_xᵀ (n x m), column q from the columns of P that row q involves: the lower
-        // part of column c is contiguous, the part above the diagonal is row c.
-        ws.k.clear();
-        ws.k.resize(n * m, 0.0);
-        for (q, row) in ws.rows.iter().enumerate() {
-            let out = &mut ws.k[q * n..(q + 1) * n];
-            let sources = (0..3)
-                .map(|k| (k, row.robot[k]))
-                .chain((0..row.dof).map(|k| (row.offset + k, row.feature[k])));
-            for (c, w) in sources {
-                if w == 0.0 {
-                    continue;
-                }
-                for (i, o) in out.iter_mut().enumerate().take(c) {
-                    *o += w * self.p[(c, i)];
-                }
-                match self.p.col(c).try_as_col_major() {
-                    Some(col) => {
-                        let col = col.as_slice();
-                        for (o, v) in out[c..].iter_mut().zip(&col[c..]) {
-                            *o += w * v;
-                        }
-                    }
-                    None => {
-                        for (i, o) in out.iter_mut().enumerate().skip(c) {
-                            *o += w * self.p[(i, c)];
-                        }
+        // C = P H_xᵀ (n x m) from the few columns of P that H_x involves: gathered once into
+        // G (n x g, the robot's 3 and each paired element's), then C = G H_G (one faer
+        // product). A column's part below the diagonal is contiguous; its part above it is a
+        // row of the lower triangle, gathered column by column of P (each column's memory
+        // visited once, in order).
+        ws.cols.clear();
+        ws.cols.extend(0..3);
+        for row in &ws.rows {
+            ws.cols.extend(row.offset..row.offset + row.dof);
+        }
+        ws.cols.sort_unstable();
+        ws.cols.dedup();
+        let g = ws.cols.len();
+        ws.g.clear();
+        ws.g.resize(n * g, 0.0);
+        for (a, &c) in ws.cols.iter().enumerate() {
+            let out = &mut ws.g[a * n..(a + 1) * n];
+            match self.p.col(c).try_as_col_major() {
+                Some(col) => out[c..].copy_from_slice(&col.as_slice()[c..]),
+                None => {
+                    for (i, o) in out.iter_mut().enumerate().skip(c) {
+                        *o = self.p[(i, c)];
                     }
                 }
             }
         }
+        let last = ws.cols.last().copied().unwrap_or(0);
+        for i in 0..last {
+            // P[c, i] for the gathered columns c > i: entries of column i of P.
+            let first = ws.cols.partition_point(|&c| c <= i);
+            for a in first..g {
+                let c = ws.cols[a];
+                ws.g[a * n + i] = self.p[(c, i)];
+            }
+        }
+        // H_G (g x m): row q of H_x at the gathered columns.
+        ws.hg.clear();
+        ws.hg.resize(g * m, 0.0);
+        for (q, row) in ws.rows.iter().enumerate() {
+            for k in 0..3 {
+                ws.hg[q * g + k] += row.robot[k];
+            }
+            let a0 = ws.cols.partition_point(|&c| c < row.offset);
+            for k in 0..row.dof {
+                ws.hg[q * g + a0 + k] += row.feature[k];
+            }
+        }
+        ws.k.clear();
+        ws.k.resize(n * m, 0.0);
+        matmul(
+            MatMut::from_column_major_slice_mut(&mut ws.k[..], n, m),
+            Accum::Replace,
+            MatRef::from_column_major_slice(&ws.g[..], n, g),
+            MatRef::from_column_major_slice(&ws.hg[..], g, m),
+            1.0,
+            Par::Seq,
+        );
         // S = H_x C + N (m x m), the observation noises independent (block diagonal N).
         ws.s.clear();
         ws.s.resize(m * m, 0.0);
         for col in 0..m {
             let c = &ws.k[col * n..(col + 1) * n];
             for (q, row) in ws.rows.iter().enumerate() {
-                let mut acc = 0.0;
-                for k in 0..3 {
-                    acc += row.robot[k] * c[k];
-                }
-                for k in 0..row.dof {
-                    acc += row.feature[k] * c[row.offset + k];
-                }
-                ws.s[col * m + q] = acc;
+                let robot: f64 = row.robot.iter().zip(&c[..3]).map(|(h, v)| h * v).sum();
+                let feature: f64 = row.feature[..row.dof]
+                    .iter()
+                    .zip(&c[row.offset..row.offset + row.dof])
+                    .map(|(h, v)| h * v)
+                    .sum();
+                ws.s[col * m + q] = robot + feature;
             }
         }
         let mut q0 = 0;
@@ -499,31 +538,19 @@ impl SpMapFilter {
                 pairings.len()
             ),
         })?;
-        let L = |i: usize, j: usize| ws.s[j * m + i];
-        // K = C L⁻ᵀ in place, column by column: K_j = (C_j − Σ_{k<j} L_jk K_k) / L_jj; and
-        // y = L⁻¹ h. Never an explicit inverse.
-        for j in 0..m {
-            let (done, rest) = ws.k.split_at_mut(j * n);
-            let kj = &mut rest[..n];
-            for k in 0..j {
-                let l = L(j, k);
-                if l != 0.0 {
-                    let kk = &done[k * n..(k + 1) * n];
-                    for (a, b) in kj.iter_mut().zip(kk) {
-                        *a -= l * b;
-                    }
-                }
-            }
-            let d = 1.0 / L(j, j);
-            for a in kj.iter_mut() {
-                *a *= d;
-            }
-            let mut v = ws.y[j];
-            for k in 0..j {
-                v -= L(j, k) * ws.y[k];
-            }
-            ws.y[j] = v / L(j, j);
-        }
+        // K = C L⁻ᵀ (that is Kᵀ = L⁻¹ Cᵀ) and y = L⁻¹ h, by faer's blocked triangular
+        // solves in place: never an explicit inverse.
+        let L = MatRef::from_column_major_slice(&ws.s[..], m, m);
+        solve_lower_triangular_in_place(
+            L,
+            MatMut::from_column_major_slice_mut(&mut ws.k[..], n, m).transpose_mut(),
+            Par::Seq,
+        );
+        solve_lower_triangular_in_place(
+            L,
+            MatMut::from_column_major_slice_mut(&mut ws.y[..], m, 1),
+            Par::Seq,
+        );
         // P − K Kᵀ and the correction are finite if K and y are (P was): an O(N m) check,
         // made before anything changes.
         if !(ws.k.iter().all(|v| v.is_finite()) && ws.y.iter().all(|v| v.is_finite())) {
@@ -539,21 +566,26 @@ impl SpMapFilter {
                 *d -= k * yj;
             }
         }
-        // P ← P − K Kᵀ: a symmetric rank-m downdate of the lower triangle.
+        // P ← P − K Kᵀ: a symmetric rank-m downdate of the lower triangle, by column panels
+        // of width PANEL: each panel's rows from its diagonal down, `P[j0.., j0..j1] −=
+        // K[j0.., :] K[j0..j1, :]ᵀ`, one rectangular faer product (the square diagonal block
+        // also writes its upper half, which the stale flag covers).
         self.touch();
-        let K = MatRef::from_column_major_slice(&ws.k[..], n, m);
-        triangular_matmul(
-            self.p.as_mut(),
-            BlockStructure::TriangularLower,
-            Accum::Add,
-            K,
-            BlockStructure::Rectangular,
-            K.transpose(),
-            BlockStructure::Rectangular,
-            -1.0,
-            Par::Seq,
-        );
         self.upper_stale = true;
+        let K = MatRef::from_column_major_slice(&ws.k[..], n, m);
+        let mut j0 = 0;
+        while j0 < n {
+            let w = PANEL.min(n - j0);
+            matmul(
+                self.p.as_mut().submatrix_mut(j0, j0, n - j0, w),
+                Accum::Add,
+                K.submatrix(j0, 0, n - j0, m),
+                K.submatrix(j0, 0, w, m).transpose(),
+                -1.0,
+                Par::Seq,
+            );
+            j0 += w;
+        }
         let d = &ws.dp;
         self.robot = apply_perturbation(&self.robot, FeatureKind::Robot, &d[0..3])?;
         for el in &mut self.elements {

@@ -393,14 +393,13 @@ pub fn line_labels(world: &World) -> Vec<u64> {
             let found = lines
                 .iter()
                 .position(|&(t, o)| angle_diff(t, theta).abs() < 1e-6 && (o - offset).abs() < 1e-6);
-            let label = match found {
+            match found {
                 Some(k) => k as u64,
                 None => {
                     lines.push((theta, offset));
                     (lines.len() - 1) as u64
                 }
-            };
-            label
+            }
         })
         .collect()
 }
