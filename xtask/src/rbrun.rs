@@ -51,10 +51,10 @@ pub(crate) struct RbSimArgs {
     /// Seed (the same seed gives the same bytes).
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,
-    /// Laps of the rectangle [default: the standard preset's 2].
+    /// Laps of the rectangle (default: the standard preset's 2).
     #[arg(long)]
     pub(crate) laps: Option<usize>,
-    /// Number of landmarks [default: the standard preset's 200].
+    /// Number of landmarks (default: the standard preset's 200).
     #[arg(long)]
     pub(crate) landmarks: Option<usize>,
 }

@@ -91,7 +91,7 @@ pub(crate) struct RunArgs {
     /// (`simulator` for simulated runs, `real` for everything else).
     #[arg(long, value_name = "FILE.toml")]
     pub(crate) config: Option<PathBuf>,
-    /// Output folder [default: `target/segslam/run/<name>-<estimator>` in the workspace].
+    /// Output folder (default: `target/segslam/run/<name>-<estimator>` in the workspace).
     #[arg(long, value_name = "DIR")]
     pub(crate) out: Option<PathBuf>,
     /// Seed of the simulation (`--sim`, default 1) or of the synthetic odometry

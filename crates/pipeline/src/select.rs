@@ -1,5 +1,5 @@
 //! Choosing the estimator of a run by name: the estimators crate's own
-//! [`EstimatorConfig`](segslam_estimators::EstimatorConfig), re-exported, and the one function
+//! [`EstimatorConfig`], re-exported, and the one function
 //! the loop calls to build it.
 
 use segslam_estimators::Estimator;
