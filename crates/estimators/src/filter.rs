@@ -109,6 +109,10 @@ struct Workspace {
     hg: Vec<f64>,
 }
 
+/// Width of the point distance gate in bounding standard deviations (see
+/// [`View::geometric_gate`]).
+const POINT_GATE_SIGMAS: f64 = 10.0;
+
 /// Width of the column panels of the rank-k downdate.
 const PANEL: usize = 64;
 
@@ -1039,6 +1043,13 @@ impl CompatibilityModel for View<'_> {
     /// the map segment's extent within `segment_overlap_margin + segment_overlap_sigmas · σ`,
     /// `σ` the standard deviation along the map segment of the observed segment's farther
     /// endpoint due to the robot's uncertainty (`J Σ_R Jᵀ`, `J = [uᵀ, u·(q − t_R)^⊥]`).
+    ///
+    /// Points: a conservative distance gate, so that a large map costs little to gate: the
+    /// observed point placed by the robot's estimate is within `POINT_GATE_SIGMAS` of the map
+    /// point, `σ = √tr Σ_R,xy + r √Σ_R,θθ + √tr P_F + √tr R` (`r` the observed range) bounding
+    /// the standard deviation of their distance in every direction, whatever the
+    /// correlations. A pairing it closes has a squared Mahalanobis distance above
+    /// `POINT_GATE_SIGMAS²` (100), beyond any chi-square gate in use.
     /// Other kinds: always open.
     fn geometric_gate(&self, observation: usize, feature: usize) -> bool {
         let (Some(obs), Some(&e)) =
@@ -1047,6 +1058,22 @@ impl CompatibilityModel for View<'_> {
             return false;
         };
         let el = &self.filter.elements[e];
+        if obs.kind == FeatureKind::Point
+            && matches!(el.kind, FeatureKind::Point | FeatureKind::OrientedPoint)
+        {
+            let z = obs.robot_from_feature.translation();
+            let seen = self.filter.robot.transform_point(&z);
+            let d = (seen - el.estimate.translation()).norm();
+            let c = &self.robot_cov;
+            let o = el.offset;
+            let sigma = (c[(0, 0)] + c[(1, 1)]).max(0.0).sqrt()
+                + z.norm() * c[(2, 2)].max(0.0).sqrt()
+                + (self.filter.get(o, o) + self.filter.get(o + 1, o + 1)).max(0.0).sqrt()
+                + (obs.cov[(0, 0)] + obs.cov[(1, 1)]).max(0.0).sqrt();
+            // NaN (a broken covariance) leaves the gate open: the statistical test decides.
+            let far = d > POINT_GATE_SIGMAS * sigma;
+            return !far;
+        }
         let (Some(seen), Some((a, b))) = (obs.segment_geometry(), el.extent) else {
             return true;
         };
