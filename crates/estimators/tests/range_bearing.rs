@@ -374,3 +374,34 @@ fn known_ids_nn_and_jcbb_all_map_the_field() {
     }
     assert_eq!(known.1, 0, "known ids never pair wrongly");
 }
+
+#[test]
+fn the_point_distance_gate_closes_no_compatible_pairing() {
+    // NN at a wide gate, with and without the estimator's geometric gate: the same
+    // pairings at every step (the gate only spares the statistical test of far pairs).
+    let wide = |geometric| {
+        let mut c = NnConfig::one_to_one();
+        c.gating.confidence = 0.9999;
+        c.gating.geometric = geometric;
+        NearestNeighbour::new(c).expect("nn")
+    };
+    let (with, without) = (wide(true), wide(false));
+    let c = RbSimConfig { laps: 1, landmarks: 80, ..RbSimConfig::standard(4) };
+    let run = simulate_rb(&c).expect("sim");
+    let sensor = RangeBearing::new(c.range_sd, c.bearing_sd).expect("sensor");
+    let mut a = GlobalEkf::new(EkfConfig::range_bearing(), &known_start()).expect("ekf");
+    let mut b = a.clone();
+    let q = q_of(&c);
+    let mut pairings = 0;
+    for k in 0..run.steps.len() {
+        let obs = observations(&sensor, &run, k);
+        a.predict(&run.steps[k].odometry, &q).expect("predict");
+        b.predict(&run.steps[k].odometry, &q).expect("predict");
+        let ra = a.update(&obs, &with).expect("update");
+        let rb = b.update(&obs, &without).expect("update");
+        assert_eq!(ra.paired, rb.paired, "step {k}");
+        assert_eq!(ra.added, rb.added, "step {k}");
+        pairings += ra.paired.len();
+    }
+    assert!(pairings > 1000, "{pairings} pairings");
+}
