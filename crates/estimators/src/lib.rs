@@ -16,6 +16,9 @@
 //!   relations applied as perfect measurements ([`shape`]) (`ekf-shape`);
 //! - [`LocalEkf`]: the paper's reference estimate of Section 2.3.2, a stochastic change of
 //!   base to the robot (Eq. 29, [`change_of_base`]) before every new feature (`local-ekf`).
+//! - Range-bearing point landmarks for all of them: [`RangeBearing`] turns readings into
+//!   point observations, [`MeasurementForm::RangeBearing`] pairs them as range and bearing
+//!   (bearing wrapped), [`EkfConfig::range_bearing`] is the preset.
 //!
 //! [`EstimatorConfig`] builds any of them by name (`odometry`, `ekf`, `ekf-shape`,
 //! `local-ekf`) from a serde configuration, as a `Box<dyn Estimator>`; every estimator reports
@@ -75,6 +78,11 @@
 //! `cargo bench -p segslam-benches --bench estimators` (release, one core): see
 //! `docs/architecture.md` ("Estimators: the trait and the plan") for the numbers of the
 //! shape-constraint update against the plain update at 100, 300 and 500 map segments.
+//! The EKF core keeps the covariance as a lower triangle and applies all pairings of a step
+//! as one sparse batched update with faer kernels and reused buffers;
+//! `cargo bench -p segslam-benches --bench ekf` measures it against a plain memory pass over
+//! the same triangle (`docs/performance.md`: 1.6x that floor at state dimension 2000, 0.14 ms
+//! per step on a 200-landmark range-bearing run).
 //!
 //! ## Conventions
 //!
