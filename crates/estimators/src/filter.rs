@@ -80,6 +80,8 @@ pub(crate) struct SpMapFilter {
     capacity: usize,
     /// Buffers of the batched update, reused from step to step.
     workspace: Workspace,
+    /// The feature indices of the current update, reused from step to step.
+    feature_buf: Vec<usize>,
     /// Measurement form, segment gate, re-centring, which observations become features.
     pub(crate) config: EkfConfig,
     /// `χ²(d, new_feature_confidence)` for `d = 1, 2, 3`.
@@ -192,6 +194,7 @@ impl SpMapFilter {
             full: OnceLock::new(),
             capacity: 3,
             workspace: Workspace::default(),
+            feature_buf: Vec::new(),
             config: *config,
             new_feature_thresholds,
             next_id: 0,
@@ -220,11 +223,6 @@ impl SpMapFilter {
 
     fn anchor(&self) -> Option<&Element> {
         self.elements.iter().find(|e| e.anchor)
-    }
-
-    /// Indices (into `elements`) of the map features, in order.
-    pub(crate) fn feature_indices(&self) -> Vec<usize> {
-        (0..self.elements.len()).filter(|&i| !self.elements[i].anchor).collect()
     }
 
     /// `P[i, j]`, read from the lower triangle.
@@ -832,6 +830,22 @@ impl SpMapFilter {
         associator: &dyn Associator,
         change_base: bool,
     ) -> Result<UpdateReport, EstimatorError> {
+        let mut features = std::mem::take(&mut self.feature_buf);
+        features.clear();
+        features.extend((0..self.elements.len()).filter(|&i| !self.elements[i].anchor));
+        let out = self.update_with(observations, associator, change_base, &features);
+        self.feature_buf = features;
+        out
+    }
+
+    /// [`update`](Self::update) with the map features' indices given.
+    fn update_with(
+        &mut self,
+        observations: &[Observation],
+        associator: &dyn Associator,
+        change_base: bool,
+        features: &[usize],
+    ) -> Result<UpdateReport, EstimatorError> {
         for obs in observations {
             check_observation(obs)?;
         }
@@ -853,7 +867,6 @@ impl SpMapFilter {
         } else {
             observations
         };
-        let features = self.feature_indices();
         let prr = self.block(0, 3, 0, 3);
         let view = View {
             filter: self,

@@ -1,0 +1,86 @@
+//! The hot loop does not allocate in proportion to the state: the bytes allocated by one
+//! step (prediction and batched update of 14 range-bearing observations, known ids) are the
+//! same on a map of 100 landmarks and on a map of 600, and an update allocates no buffer the
+//! size of the state (the workspace is reused). Counted with a global allocator that wraps
+//! the system's.
+
+#![allow(unsafe_code, reason = "a counting global allocator wraps the system allocator")]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use segslam_association::KnownCorrespondences;
+use segslam_estimators::{EkfConfig, Estimator, GlobalEkf, RangeBearing};
+use segslam_geometry::nalgebra::Matrix3;
+use segslam_geometry::{Gaussian, Observation, Pose2};
+
+struct Counting;
+
+static BYTES: AtomicUsize = AtomicUsize::new(0);
+static CALLS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        BYTES.fetch_add(layout.size(), Ordering::Relaxed);
+        CALLS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn reading(sensor: &RangeBearing, i: usize, n: usize) -> Observation {
+    let a = i as f64 * std::f64::consts::TAU / n as f64 * 7.0;
+    sensor
+        .observation(2.0 + (i % 5) as f64, segslam_geometry::wrap_angle(a), Some(i as u64))
+        .expect("valid")
+}
+
+/// Bytes and calls allocated by the 10th to 20th steps on a map of `landmarks`.
+fn per_step(landmarks: usize) -> (usize, usize, usize) {
+    let sensor = RangeBearing::new(0.05, 0.01).expect("sensor");
+    let start = Gaussian::new(Pose2::IDENTITY, Matrix3::zeros()).expect("valid");
+    let mut ekf = GlobalEkf::new(EkfConfig::range_bearing_known(), &start).expect("ekf");
+    let q = Matrix3::from_diagonal(&[1e-4, 1e-4, 1e-5].into());
+    let all: Vec<Observation> = (0..landmarks).map(|i| reading(&sensor, i, landmarks)).collect();
+    for chunk in all.chunks(50) {
+        ekf.predict(&Pose2::IDENTITY, &q).expect("predict");
+        ekf.update(chunk, &KnownCorrespondences).expect("map");
+    }
+    let step: Vec<Observation> =
+        (0..14).map(|k| reading(&sensor, k * landmarks / 14, landmarks)).collect();
+    let u = Pose2::new(0.01, 0.0, 0.001);
+    let mut run = |steps: usize| {
+        for _ in 0..steps {
+            ekf.predict(&u, &q).expect("predict");
+            let r = ekf.update(&step, &KnownCorrespondences).expect("update");
+            assert_eq!(r.paired.len(), 14);
+        }
+    };
+    run(10);
+    let (b0, c0) = (BYTES.load(Ordering::Relaxed), CALLS.load(Ordering::Relaxed));
+    run(10);
+    let (b1, c1) = (BYTES.load(Ordering::Relaxed), CALLS.load(Ordering::Relaxed));
+    ((b1 - b0) / 10, (c1 - c0) / 10, ekf.state_dim())
+}
+
+#[test]
+fn a_step_allocates_nothing_the_size_of_the_state() {
+    let (small_bytes, small_calls, small_dim) = per_step(100);
+    let (large_bytes, large_calls, large_dim) = per_step(600);
+    println!(
+        "per step: {small_bytes} bytes in {small_calls} allocations at state {small_dim}, \
+         {large_bytes} bytes in {large_calls} at state {large_dim}"
+    );
+    assert_eq!(small_bytes, large_bytes, "allocation grows with the state");
+    assert_eq!(small_calls, large_calls);
+    // Far below one column of the covariance at the larger size (8 bytes per entry).
+    assert!(large_bytes < 8 * large_dim, "{large_bytes} bytes per step");
+}
