@@ -871,7 +871,7 @@ impl SpMapFilter {
         let view = View {
             filter: self,
             observations,
-            features: &features,
+            features,
             robot_cov: perturbation_to_additive(&self.robot, &prr),
         };
         let hyp = associator.associate(&view)?;
@@ -918,7 +918,7 @@ impl SpMapFilter {
             let view = View {
                 filter: self,
                 observations,
-                features: &features,
+                features,
                 robot_cov: perturbation_to_additive(&self.robot, &prr),
             };
             let near = |i: usize| {
