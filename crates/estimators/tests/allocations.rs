@@ -7,6 +7,7 @@
 #![allow(unsafe_code, reason = "a counting global allocator wraps the system allocator")]
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use segslam_association::KnownCorrespondences;
@@ -35,6 +36,9 @@ unsafe impl GlobalAlloc for Counting {
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
+
+/// The counters are global: the tests of this file take turns.
+static SERIAL: Mutex<()> = Mutex::new(());
 
 fn reading(sensor: &RangeBearing, i: usize, n: usize) -> Observation {
     let a = i as f64 * std::f64::consts::TAU / n as f64 * 7.0;
@@ -73,6 +77,7 @@ fn per_step(landmarks: usize) -> (usize, usize, usize) {
 
 #[test]
 fn a_step_allocates_nothing_the_size_of_the_state() {
+    let _turn = SERIAL.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let (small_bytes, small_calls, small_dim) = per_step(100);
     let (large_bytes, large_calls, large_dim) = per_step(600);
     println!(
@@ -83,4 +88,27 @@ fn a_step_allocates_nothing_the_size_of_the_state() {
     assert_eq!(small_calls, large_calls);
     // Far below one column of the covariance at the larger size (8 bytes per entry).
     assert!(large_bytes < 8 * large_dim, "{large_bytes} bytes per step");
+}
+
+#[test]
+fn growing_the_map_copies_the_covariance_only_a_few_times() {
+    let _turn = SERIAL.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    // 600 landmarks added one per step: with the capacity doubled when it runs out, the
+    // bytes allocated stay within a small multiple of the final matrix; a reallocation per
+    // new landmark would allocate about 600³ · 32 / 3 ≈ 2.3 GB.
+    let sensor = RangeBearing::new(0.05, 0.01).expect("sensor");
+    let start = Gaussian::new(Pose2::IDENTITY, Matrix3::zeros()).expect("valid");
+    let mut ekf = GlobalEkf::new(EkfConfig::range_bearing_known(), &start).expect("ekf");
+    let q = Matrix3::from_diagonal(&[1e-4, 1e-4, 1e-5].into());
+    let b0 = BYTES.load(Ordering::Relaxed);
+    for i in 0..600 {
+        ekf.predict(&Pose2::IDENTITY, &q).expect("predict");
+        ekf.update(&[reading(&sensor, i, 600)], &KnownCorrespondences).expect("add");
+    }
+    let bytes = BYTES.load(Ordering::Relaxed) - b0;
+    let dim = ekf.state_dim();
+    // The capacity is at most twice the dimension: 8 (2 dim)² bytes for the last matrix.
+    let bound = 3 * 8 * (2 * dim) * (2 * dim);
+    println!("{bytes} bytes allocated growing to state {dim} (bound {bound})");
+    assert!(bytes < bound, "{bytes} bytes allocated growing to state {dim}");
 }
