@@ -1,14 +1,14 @@
 //! The hot loop does not allocate in proportion to the state: the bytes allocated by one
 //! step (prediction and batched update of 14 range-bearing observations, known ids) are the
 //! same on a map of 100 landmarks and on a map of 600, and an update allocates no buffer the
-//! size of the state (the workspace is reused). Counted with a global allocator that wraps
-//! the system's.
+//! size of the state (the workspace is reused); growing the map reallocates the covariance
+//! only when its capacity runs out. Counted per thread by a global allocator that wraps the
+//! system's.
 
 #![allow(unsafe_code, reason = "a counting global allocator wraps the system allocator")]
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use segslam_association::KnownCorrespondences;
 use segslam_estimators::{EkfConfig, Estimator, GlobalEkf, RangeBearing};
@@ -17,13 +17,24 @@ use segslam_geometry::{Gaussian, Observation, Pose2};
 
 struct Counting;
 
-static BYTES: AtomicUsize = AtomicUsize::new(0);
-static CALLS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    /// Bytes and calls allocated by this thread (the tests' work runs on their own thread:
+    /// faer with `Par::Seq`).
+    static COUNT: Cell<(usize, usize)> = const { Cell::new((0, 0)) };
+}
+
+/// This thread's `(bytes, calls)` so far.
+fn count() -> (usize, usize) {
+    COUNT.with(Cell::get)
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        BYTES.fetch_add(layout.size(), Ordering::Relaxed);
-        CALLS.fetch_add(1, Ordering::Relaxed);
+        // A thread being torn down has no counter left: not counted.
+        let _ = COUNT.try_with(|c| {
+            let (b, n) = c.get();
+            c.set((b + layout.size(), n + 1));
+        });
         // SAFETY: forwarded unchanged to the system allocator.
         unsafe { System.alloc(layout) }
     }
@@ -36,9 +47,6 @@ unsafe impl GlobalAlloc for Counting {
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
-
-/// The counters are global: the tests of this file take turns.
-static SERIAL: Mutex<()> = Mutex::new(());
 
 fn reading(sensor: &RangeBearing, i: usize, n: usize) -> Observation {
     let a = i as f64 * std::f64::consts::TAU / n as f64 * 7.0;
@@ -69,15 +77,14 @@ fn per_step(landmarks: usize) -> (usize, usize, usize) {
         }
     };
     run(10);
-    let (b0, c0) = (BYTES.load(Ordering::Relaxed), CALLS.load(Ordering::Relaxed));
+    let (b0, c0) = count();
     run(10);
-    let (b1, c1) = (BYTES.load(Ordering::Relaxed), CALLS.load(Ordering::Relaxed));
+    let (b1, c1) = count();
     ((b1 - b0) / 10, (c1 - c0) / 10, ekf.state_dim())
 }
 
 #[test]
 fn a_step_allocates_nothing_the_size_of_the_state() {
-    let _turn = SERIAL.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let (small_bytes, small_calls, small_dim) = per_step(100);
     let (large_bytes, large_calls, large_dim) = per_step(600);
     println!(
@@ -92,7 +99,6 @@ fn a_step_allocates_nothing_the_size_of_the_state() {
 
 #[test]
 fn growing_the_map_copies_the_covariance_only_a_few_times() {
-    let _turn = SERIAL.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     // 600 landmarks added one per step: with the capacity doubled when it runs out, the
     // bytes allocated stay within a small multiple of the final matrix; a reallocation per
     // new landmark would allocate about 600³ · 32 / 3 ≈ 2.3 GB.
@@ -100,12 +106,12 @@ fn growing_the_map_copies_the_covariance_only_a_few_times() {
     let start = Gaussian::new(Pose2::IDENTITY, Matrix3::zeros()).expect("valid");
     let mut ekf = GlobalEkf::new(EkfConfig::range_bearing_known(), &start).expect("ekf");
     let q = Matrix3::from_diagonal(&[1e-4, 1e-4, 1e-5].into());
-    let b0 = BYTES.load(Ordering::Relaxed);
+    let (b0, _) = count();
     for i in 0..600 {
         ekf.predict(&Pose2::IDENTITY, &q).expect("predict");
         ekf.update(&[reading(&sensor, i, 600)], &KnownCorrespondences).expect("add");
     }
-    let bytes = BYTES.load(Ordering::Relaxed) - b0;
+    let bytes = count().0 - b0;
     let dim = ekf.state_dim();
     // The capacity is at most twice the dimension: 8 (2 dim)² bytes for the last matrix.
     let bound = 3 * 8 * (2 * dim) * (2 * dim);
