@@ -14,6 +14,7 @@
 //! | `odometry.tum`, `reference.tum` | dead reckoning and the `TRUTH` poses at the same steps |
 //! | `landmarks.json` | the final map: every landmark with its label, position and covariance, and the truth |
 //! | `map.png` | landmarks (3σ ellipses), estimate, odometry, truth, true landmarks (grey crosses) |
+//! | `run.mcap` | estimate with covariance, odometry and truth per step (Foxglove; `--no-mcap` leaves it out) |
 //! | `steps.csv` | one line per step: pose, NEES, counts, step time |
 //! | `summary.json` | `steps`, `landmarks`, `state_dim`, `step_ms` (p50, p95, max, mean), `final_pos_err`, `ate_rmse`, `anees`, counts, provenance |
 //!
@@ -31,7 +32,8 @@ use segslam_association::{Associator, AssociatorConfig};
 use segslam_estimators::{DeadReckoning, EkfConfig, Estimator, GlobalEkf, LocalEkf, RangeBearing};
 use segslam_eval::nees::pose_nees;
 use segslam_eval::{AteAlignment, AteConfig, StampedPose, absolute_trajectory_error};
-use segslam_geometry::{Gaussian, Observation, Pose2};
+use segslam_geometry::{Gaussian, Observation, Odometry, OdometryReading, Pose2};
+use segslam_io::mcap::{RecorderConfig, RunRecorder};
 use segslam_io::rblog::{RbLog, RbNoise, RbObservation, RbStep, read_rblog, write_rblog};
 use segslam_io::tum::write_tum;
 use segslam_pipeline::summary::Percentiles;
@@ -197,15 +199,29 @@ fn estimator(name: &str, assoc: &str) -> Result<Box<dyn Estimator>> {
     })
 }
 
+/// What an rb-log run writes besides the always-written files, and how much of it to run.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct RbOutputs {
+    /// `map.png`.
+    pub(crate) plots: bool,
+    /// `run.mcap`: estimate with covariance, odometry, truth (Foxglove).
+    pub(crate) mcap: bool,
+    /// Run only the first N steps.
+    pub(crate) max_steps: Option<usize>,
+}
+
 /// Runs an rb-log and writes the outputs into `out`.
 pub(crate) fn execute(
     path: &Path,
     estimator_name: &str,
     assoc_name: &str,
     out: &Path,
-    plots: bool,
+    outputs: RbOutputs,
 ) -> Result<RbFinished> {
-    let log = read_rblog(path)?;
+    let mut log = read_rblog(path)?;
+    if let Some(n) = outputs.max_steps {
+        log.steps.truncate(n);
+    }
     let Some(noise) = log.noise else {
         bail!(
             "{}: no NOISE line: the run needs the odometry and sensor standard deviations",
@@ -218,6 +234,11 @@ pub(crate) fn execute(
     let associator: Box<dyn Associator> = AssociatorConfig::from_name(assoc_name)?.build()?;
     let mut ekf = estimator(estimator_name, assoc_name)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut recorder = if outputs.mcap {
+        Some(RunRecorder::create(out.join("run.mcap"), RecorderConfig::default())?)
+    } else {
+        None
+    };
 
     let mut estimate = Vec::with_capacity(log.steps.len());
     let mut odometry = Vec::with_capacity(log.steps.len());
@@ -273,11 +294,22 @@ pub(crate) fn execute(
             report.paired.len(),
             report.added.len()
         );
+        if let Some(rec) = recorder.as_mut() {
+            let t = k as f64;
+            rec.odometry(&Odometry { timestamp: t, reading: OdometryReading::Pose(dead) })?;
+            rec.estimate(t, &robot.mean, Some(&robot.cov))?;
+            if let Some(x) = &step.truth {
+                rec.reference(t, x)?;
+            }
+        }
         estimate.push(robot.mean);
         odometry.push(dead);
         if let Some(x) = step.truth {
             truth.push(x);
         }
+    }
+    if let Some(rec) = recorder {
+        rec.finish()?;
     }
     let total_s = step_ms.iter().sum::<f64>() / 1e3;
     let has_truth = truth.len() == log.steps.len() && !truth.is_empty();
@@ -339,7 +371,7 @@ pub(crate) fn execute(
     std::fs::write(out.join("steps.csv"), csv)
         .with_context(|| format!("writing {}", out.join("steps.csv").display()))?;
     write_json(&out.join("summary.json"), &summary)?;
-    if plots {
+    if outputs.plots {
         picture(&summary, &log, &features_xy(&landmarks), estimate, odometry, truth)
             .write_png(&out.join("map.png"), 1400)?;
     }
@@ -415,7 +447,9 @@ pub(crate) fn run(args: &RunArgs, path: &Path) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| workspace_target("run").join(format!("{stem}-{estimator}-{assoc}")));
-    let f = execute(path, estimator, assoc, &out, !args.no_plots)?;
+    let outputs =
+        RbOutputs { plots: !args.no_plots, mcap: !args.no_mcap, max_steps: args.max_scans };
+    let f = execute(path, estimator, assoc, &out, outputs)?;
     let s = &f.summary;
     println!("{} with {} + {}", s.input, s.estimator, s.associator);
     println!(
@@ -482,7 +516,9 @@ mod tests {
         .expect("reads");
         for assoc in ["known", "nn", "jcbb"] {
             let out = dir.join(assoc);
-            let f = execute(&fixture(), "ekf", assoc, &out, assoc == "known").expect("runs");
+            let outputs =
+                RbOutputs { plots: assoc == "known", mcap: assoc == "known", max_steps: None };
+            let f = execute(&fixture(), "ekf", assoc, &out, outputs).expect("runs");
             let s = &f.summary;
             assert_eq!(s.steps, log.steps.len());
             assert_eq!(s.state_dim, 3 + 2 * s.landmarks);
@@ -511,7 +547,16 @@ mod tests {
             assert_eq!(back.len(), s.steps);
         }
         assert!(dir.join("known/map.png").is_file());
-        let e = execute(&fixture(), "ekf-shape", "known", &dir.join("x"), false);
+        let mcap = segslam_io::mcap::McapRun::read(
+            dir.join("known/run.mcap"),
+            segslam_io::mcap::McapReadConfig::default(),
+        )
+        .expect("run.mcap reads back");
+        assert_eq!(mcap.estimates.len(), log.steps.len());
+        let short = RbOutputs { plots: false, mcap: false, max_steps: Some(100) };
+        let f = execute(&fixture(), "ekf", "known", &dir.join("short"), short).expect("runs");
+        assert_eq!(f.summary.steps, 100);
+        let e = execute(&fixture(), "ekf-shape", "known", &dir.join("x"), short);
         assert!(e.is_err());
         std::fs::remove_dir_all(&dir).ok();
     }
