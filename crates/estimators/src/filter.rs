@@ -30,6 +30,7 @@
 use std::sync::OnceLock;
 
 use faer::linalg::matmul::matmul;
+use faer::linalg::matmul::triangular::{self, BlockStructure};
 use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use nalgebra::{Matrix3, Vector3};
@@ -114,9 +115,6 @@ struct Workspace {
 /// Width of the point distance gate in bounding standard deviations (see
 /// [`View::geometric_gate`]).
 const POINT_GATE_SIGMAS: f64 = 10.0;
-
-/// Width of the column panels of the rank-k downdate.
-const PANEL: usize = 64;
 
 /// One row of the stacked `H`: nonzero only at the robot's 3 columns and at one element's
 /// `dof` columns.
@@ -568,26 +566,23 @@ impl SpMapFilter {
                 *d -= k * yj;
             }
         }
-        // P ← P − K Kᵀ: a symmetric rank-m downdate of the lower triangle, by column panels
-        // of width PANEL: each panel's rows from its diagonal down, `P[j0.., j0..j1] −=
-        // K[j0.., :] K[j0..j1, :]ᵀ`, one rectangular faer product (the square diagonal block
-        // also writes its upper half, which the stale flag covers).
+        // P ← P − K Kᵀ: a symmetric rank-m downdate of the lower triangle only, by faer's
+        // triangular product (it was 8 % faster than column panels of rectangular products
+        // at state dimension 2000 once everything else was fast).
         self.touch();
         self.upper_stale = true;
         let K = MatRef::from_column_major_slice(&ws.k[..], n, m);
-        let mut j0 = 0;
-        while j0 < n {
-            let w = PANEL.min(n - j0);
-            matmul(
-                self.p.as_mut().submatrix_mut(j0, j0, n - j0, w),
-                Accum::Add,
-                K.submatrix(j0, 0, n - j0, m),
-                K.submatrix(j0, 0, w, m).transpose(),
-                -1.0,
-                Par::Seq,
-            );
-            j0 += w;
-        }
+        triangular::matmul(
+            self.p.as_mut(),
+            BlockStructure::TriangularLower,
+            Accum::Add,
+            K,
+            BlockStructure::Rectangular,
+            K.transpose(),
+            BlockStructure::Rectangular,
+            -1.0,
+            Par::Seq,
+        );
         let d = &ws.dp;
         self.robot = apply_perturbation(&self.robot, FeatureKind::Robot, &d[0..3])?;
         for el in &mut self.elements {
