@@ -108,14 +108,24 @@ impl RangeBearing {
 
 impl EkfConfig {
     /// The EKF for range-bearing point landmarks: [`robust`](Self::robust) with
-    /// [`MeasurementForm::RangeBearing`]. The duplicate guard matters here as for segments: a
-    /// gate at `α = 0.95` rejects 5 % of correct pairings, and without the guard each of them
-    /// becomes a second copy of its landmark (`tests/range_bearing.rs`: NN maps 264
-    /// landmarks for 103 seen). With known correspondences the guard only loses landmarks:
-    /// use [`range_bearing_known`](Self::range_bearing_known).
+    /// [`MeasurementForm::RangeBearing`] and the duplicate guard at `α = 0.99999`. The guard
+    /// matters here as for segments: a gate at `α = 0.95` rejects 5 % of correct pairings,
+    /// and without the guard each of them becomes a second copy of its landmark (on the
+    /// first lap of `RbSimConfig::standard(3)` with 120 landmarks, NN maps 264 landmarks for
+    /// 103 seen). At the robust preset's 0.999, 1 rejected pairing in 1000 still gets
+    /// through: on the 200-landmark 2-lap run (19 287 observations) NN and JCBB mapped 191
+    /// and 190 landmarks for 168 seen; at 0.99999 both map exactly the 168
+    /// (`docs/performance.md`). Landmarks closer than the guard's width (about 5 standard
+    /// deviations of the innovation) are merged; the simulator keeps them 0.5 m apart, 7
+    /// standard deviations of its 5 cm / 0.5° sensor at 6 m. With known correspondences the
+    /// guard only loses landmarks: use [`range_bearing_known`](Self::range_bearing_known).
     #[must_use]
     pub fn range_bearing() -> Self {
-        Self { measurement: MeasurementForm::RangeBearing, ..Self::robust() }
+        Self {
+            measurement: MeasurementForm::RangeBearing,
+            new_feature_confidence: Some(0.99999),
+            ..Self::robust()
+        }
     }
 
     /// [`range_bearing`](Self::range_bearing) without the duplicate guard, for known

@@ -368,8 +368,9 @@ fn known_ids_nn_and_jcbb_all_map_the_field() {
         );
         assert!(paired > 5000, "{name}: {paired} pairings");
         assert!(wrong * 200 <= paired, "{name}: {wrong} wrong of {paired}");
-        // A landmark the associator failed to recognise is mapped twice: few of those.
-        assert!(mapped <= seen + seen / 10, "{name}: {mapped} landmarks for {seen}");
+        // A landmark the associator failed to recognise is mapped twice; the duplicate
+        // guard at 0.99999 catches them (without a guard NN maps 264 for 103).
+        assert!(mapped <= seen + 2, "{name}: {mapped} landmarks for {seen}");
         assert!(err < 0.5, "{name}: final position error {err} m");
     }
     assert_eq!(known.1, 0, "known ids never pair wrongly");
