@@ -82,7 +82,7 @@
 //! as one sparse batched update with faer kernels and reused buffers;
 //! `cargo bench -p segslam-benches --bench ekf` measures it against a plain memory pass over
 //! the same triangle (`docs/performance.md`: 1.7-1.8x that floor at state dimension 2000,
-//! 0.13-0.16 ms per step on a 200-landmark range-bearing run with known ids).
+//! 0.13 to 0.19 ms per step on a 200-landmark range-bearing run with known ids).
 //!
 //! ## Conventions
 //!
