@@ -54,6 +54,9 @@ fn local(g: &Gaussian<Pose2>) -> Result<Box<dyn Estimator>, EstimatorError> {
 fn local_explicit(g: &Gaussian<Pose2>) -> Result<Box<dyn Estimator>, EstimatorError> {
     Ok(Box::new(LocalEkf::new(EkfConfig::explicit(), g)?))
 }
+fn global_range_bearing(g: &Gaussian<Pose2>) -> Result<Box<dyn Estimator>, EstimatorError> {
+    Ok(Box::new(GlobalEkf::new(EkfConfig::range_bearing_known(), g)?))
+}
 fn shape(g: &Gaussian<Pose2>) -> Result<Box<dyn Estimator>, EstimatorError> {
     Ok(Box::new(ShapeEkf::new(ShapeEkfConfig::paper(), g)?))
 }
@@ -73,6 +76,7 @@ fn estimators() -> Vec<Entry> {
         Entry { name: "odometry", make: odometry, maps: false },
         Entry { name: "global_ekf", make: global, maps: true },
         Entry { name: "global_ekf (explicit)", make: global_explicit, maps: true },
+        Entry { name: "global_ekf (range-bearing)", make: global_range_bearing, maps: true },
         Entry { name: "local_ekf", make: local, maps: true },
         Entry { name: "local_ekf (explicit)", make: local_explicit, maps: true },
         Entry { name: "shape_ekf", make: shape, maps: true },
