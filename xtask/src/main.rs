@@ -11,6 +11,7 @@ mod eval;
 mod experiments;
 mod mapplot;
 mod plot;
+mod rbrun;
 mod report;
 mod reproduce;
 mod run;
@@ -39,6 +40,8 @@ enum Task {
     Reproduce(reproduce::ReproduceArgs),
     /// Simulate a built-in world and write a CARMEN log with ground truth.
     Sim(sim::SimArgs),
+    /// Simulate a range-bearing point-landmark run and write it as an rb-log.
+    Rbsim(rbrun::RbSimArgs),
     /// Evaluate a trajectory against a relations file (Kümmerle et al. 2009).
     Eval(eval::EvalArgs),
     /// The end-to-end experiments of `docs/results.md` (loops closed, ATE, ANEES, relations).
@@ -52,6 +55,7 @@ impl Task {
         ("run", None),
         ("reproduce", None),
         ("sim", None),
+        ("rbsim", None),
         ("eval", None),
         ("experiment", None),
     ];
@@ -78,6 +82,7 @@ fn main() -> Result<()> {
         Some(Task::Run(args)) => run::run(&args),
         Some(Task::Reproduce(args)) => reproduce::run(&args),
         Some(Task::Sim(args)) => sim::run(&args),
+        Some(Task::Rbsim(args)) => rbrun::sim(&args),
         Some(Task::Eval(args)) => eval::run(&args),
         Some(Task::Experiment(args)) => experiments::run(&args),
     }
