@@ -33,6 +33,33 @@ pub(crate) struct MapPicture {
     pub(crate) ellipses: Vec<(Vector2<f64>, Matrix2<f64>)>,
     /// Half-axes of the ellipses in standard deviations.
     pub(crate) sigma: f64,
+    /// Legend words for what the picture draws.
+    pub(crate) labels: Labels,
+}
+
+/// Legend words: laser runs draw true walls and robot ellipses, point-landmark runs true
+/// landmarks and landmark ellipses.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Labels {
+    /// The light grey lines ([`MapPicture::walls`]).
+    pub(crate) walls: &'static str,
+    /// The red ellipses, before `, kσ`.
+    pub(crate) ellipses: &'static str,
+}
+
+impl Default for Labels {
+    /// [`Labels::LASER`].
+    fn default() -> Self {
+        Self::LASER
+    }
+}
+
+impl Labels {
+    /// Wall segments and the robot's covariance.
+    pub(crate) const LASER: Self = Self { walls: "true walls", ellipses: "robot x-y covariance" };
+    /// Point landmarks and their covariances.
+    pub(crate) const LANDMARKS: Self =
+        Self { walls: "true landmarks", ellipses: "landmark x-y covariance" };
 }
 
 const MAP: RGBColor = RGBColor(20, 20, 20);
@@ -177,7 +204,7 @@ impl MapPicture {
                     self.walls.iter().map(|s| PathElement::new(line(s), WALLS.stroke_width(5))),
                 )
                 .map_err(err)?
-                .label("true walls")
+                .label(self.labels.walls)
                 .legend(|(x, y)| {
                     PathElement::new(vec![(x, y), (x + 22, y)], WALLS.stroke_width(5))
                 });
@@ -209,20 +236,22 @@ impl MapPicture {
             .map_err(err)?
             .label("estimate")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], ESTIMATE.stroke_width(2)));
-        chart
-            .draw_series(
-                self.segments.iter().map(|s| PathElement::new(line(s), MAP.stroke_width(2))),
-            )
-            .map_err(err)?
-            .label(format!("map ({} segments)", self.segments.len()))
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], MAP.stroke_width(2)));
+        if !self.segments.is_empty() {
+            chart
+                .draw_series(
+                    self.segments.iter().map(|s| PathElement::new(line(s), MAP.stroke_width(2))),
+                )
+                .map_err(err)?
+                .label(format!("map ({} segments)", self.segments.len()))
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], MAP.stroke_width(2)));
+        }
         if !self.ellipses.is_empty() {
             chart
                 .draw_series(self.ellipses.iter().map(|(c, cov)| {
                     PathElement::new(ellipse(c, cov, self.sigma), ELLIPSE.stroke_width(2))
                 }))
                 .map_err(err)?
-                .label(format!("robot x-y covariance, {}σ", self.sigma))
+                .label(format!("{}, {}σ", self.labels.ellipses, self.sigma))
                 .legend(|(x, y)| {
                     PathElement::new(vec![(x, y), (x + 22, y)], ELLIPSE.stroke_width(2))
                 });

@@ -40,7 +40,7 @@ use segslam_pipeline::summary::Percentiles;
 use segslam_sim::rblog::{RbSimConfig, RbSimRun, simulate_rb};
 use serde::Serialize;
 
-use crate::mapplot::MapPicture;
+use crate::mapplot::{Labels, MapPicture};
 use crate::report::{Provenance, provenance, workspace_target, write_json};
 use crate::run::RunArgs;
 
@@ -434,6 +434,7 @@ fn picture(
         reference,
         ellipses: landmarks.to_vec(),
         sigma: 3.0,
+        labels: Labels::LANDMARKS,
     }
 }
 

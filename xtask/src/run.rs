@@ -52,7 +52,7 @@ use segslam_pipeline::{
 use segslam_sim::{LaserConfig, LogConfig, World, simulate_log, worlds};
 use serde::Serialize;
 
-use crate::mapplot::MapPicture;
+use crate::mapplot::{Labels, MapPicture};
 use crate::report::{Provenance, provenance, workspace_target, write_json};
 
 /// Which odometry of a CARMEN log to use.
@@ -656,6 +656,7 @@ fn picture(
         reference,
         ellipses,
         sigma: 3.0,
+        labels: Labels::LASER,
     }
 }
 
