@@ -13,7 +13,8 @@
 use segslam_geometry::{Pose2, angle_diff};
 use serde::{Deserialize, Serialize};
 
-use crate::relations::{ErrorStats, RelationsError, StampedPose, TimeIndex};
+use crate::EvalError;
+use crate::relations::{ErrorStats, StampedPose, TimeIndex};
 
 /// How the estimate is aligned to the reference before the errors are taken.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -94,13 +95,13 @@ fn se2_fit(pairs: &[(Pose2, Pose2)]) -> Pose2 {
 /// The absolute trajectory error of `estimate` against `reference` (see the module docs).
 ///
 /// # Errors
-/// [`RelationsError::NonFinite`] for a non-finite pose, [`RelationsError::Config`] for a bad
-/// tolerance, [`RelationsError::Empty`] when no estimated pose matches a reference pose.
+/// [`EvalError::NonFinite`] for a non-finite pose, [`EvalError::Config`] for a bad
+/// tolerance, [`EvalError::Empty`] when no estimated pose matches a reference pose.
 pub fn absolute_trajectory_error(
     estimate: &[StampedPose],
     reference: &[StampedPose],
     config: &AteConfig,
-) -> Result<AteReport, RelationsError> {
+) -> Result<AteReport, EvalError> {
     crate::relations::RelationsConfig { tolerance: config.tolerance }.validate()?;
     TimeIndex::new(estimate)?;
     let index = TimeIndex::new(reference)?;
@@ -111,7 +112,7 @@ pub fn absolute_trajectory_error(
         })
         .collect();
     let Some(first) = pairs.first() else {
-        return Err(RelationsError::Empty { what: "estimated poses matched to the reference" });
+        return Err(EvalError::Empty { what: "estimated poses matched to the reference" });
     };
     let transform = match config.alignment {
         AteAlignment::None => Pose2::IDENTITY,
@@ -192,6 +193,6 @@ mod tests {
         let estimate: Vec<StampedPose> =
             reference.iter().map(|p| StampedPose::new(p.timestamp + 0.5, p.pose)).collect();
         let rep = absolute_trajectory_error(&estimate, &reference, &AteConfig::default());
-        assert!(matches!(rep, Err(RelationsError::Empty { .. })));
+        assert!(matches!(rep, Err(EvalError::Empty { .. })));
     }
 }

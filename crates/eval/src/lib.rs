@@ -18,12 +18,14 @@
 //! is `segslam-io`'s job, so that this crate stays free of files.
 
 pub mod ate;
+mod error;
 pub mod loops;
 pub mod nees;
 pub mod relations;
 
 pub use ate::{AteAlignment, AteConfig, AteReport, absolute_trajectory_error};
+pub use error::EvalError;
 pub use relations::{
-    ErrorStats, Relation, RelationResidual, RelationsConfig, RelationsError, RelationsReport,
-    StampedPose, TimeIndex, evaluate_relations, relation_residuals, report_from_residuals,
+    ErrorStats, Relation, RelationResidual, RelationsConfig, RelationsReport, StampedPose,
+    TimeIndex, evaluate_relations, relation_residuals, report_from_residuals,
 };

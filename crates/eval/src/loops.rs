@@ -17,6 +17,8 @@
 //! features, wrong pairings) for a verdict.
 
 use segslam_geometry::Pose2;
+
+use crate::EvalError;
 use serde::{Deserialize, Serialize};
 
 /// How revisits are found.
@@ -40,38 +42,12 @@ impl Default for RevisitConfig {
     }
 }
 
-/// Why revisits could not be found.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum LoopsError {
-    /// A configuration value out of range.
-    #[error("revisit config: {what} = {value} ({why})")]
-    Config {
-        /// The field.
-        what: &'static str,
-        /// Its value.
-        value: f64,
-        /// Why it is refused.
-        why: &'static str,
-    },
-    /// A non-finite pose.
-    #[error("{what} pose {index} is not finite")]
-    NonFinite {
-        /// Which trajectory.
-        what: &'static str,
-        /// Its index.
-        index: usize,
-    },
-    /// Trajectories or indices that do not fit together.
-    #[error("{0}")]
-    Mismatch(String),
-}
-
 impl RevisitConfig {
     /// Checks that every value is finite and positive.
     ///
     /// # Errors
-    /// [`LoopsError::Config`] naming the field.
-    pub fn validate(&self) -> Result<(), LoopsError> {
+    /// [`EvalError::Config`] naming the field.
+    pub fn validate(&self) -> Result<(), EvalError> {
         for (what, value) in [
             ("radius", self.radius),
             ("min_gap", self.min_gap),
@@ -79,7 +55,7 @@ impl RevisitConfig {
             ("window", self.window),
         ] {
             if !(value.is_finite() && value > 0.0) {
-                return Err(LoopsError::Config { what, value, why: "must be finite and > 0" });
+                return Err(EvalError::Config { what, value, expected: "finite and > 0" });
             }
         }
         Ok(())
@@ -117,9 +93,9 @@ pub fn path_lengths(poses: &[Pose2]) -> Vec<f64> {
     s
 }
 
-fn check_finite(poses: &[Pose2], what: &'static str) -> Result<(), LoopsError> {
+fn check_finite(poses: &[Pose2], what: &'static str) -> Result<(), EvalError> {
     match poses.iter().position(|p| !(p.x.is_finite() && p.y.is_finite() && p.theta.is_finite())) {
-        Some(index) => Err(LoopsError::NonFinite { what, index }),
+        Some(index) => Err(EvalError::NonFinitePose { what, index }),
         None => Ok(()),
     }
 }
@@ -136,12 +112,12 @@ fn nearest_old(poses: &[Pose2], s: &[f64], j: usize, min_gap: f64) -> Option<(us
 /// The revisits of a reference trajectory, in order.
 ///
 /// # Errors
-/// [`LoopsError::Config`] for a bad configuration; [`LoopsError::NonFinite`] for a
+/// [`EvalError::Config`] for a bad configuration; [`EvalError::NonFinitePose`] for a
 /// non-finite pose.
 pub fn find_revisits(
     reference: &[Pose2],
     config: &RevisitConfig,
-) -> Result<Vec<Revisit>, LoopsError> {
+) -> Result<Vec<Revisit>, EvalError> {
     config.validate()?;
     check_finite(reference, "reference")?;
     let s = path_lengths(reference);
@@ -193,22 +169,22 @@ pub fn find_revisits(
 /// The closure error `(|t| m, |θ| rad)` of `(x̂_old ⊖ x̂_end) ⊖ (x_old ⊖ x_end)`.
 ///
 /// # Errors
-/// [`LoopsError::Mismatch`] if the trajectories differ in length or an index is out of
-/// range; [`LoopsError::NonFinite`] for a non-finite pose involved.
+/// [`EvalError::Shape`] if the trajectories differ in length or an index is out of
+/// range; [`EvalError::NonFinitePose`] for a non-finite pose involved.
 pub fn closure_error(
     estimate: &[Pose2],
     reference: &[Pose2],
     revisit: &Revisit,
-) -> Result<(f64, f64), LoopsError> {
+) -> Result<(f64, f64), EvalError> {
     if estimate.len() != reference.len() {
-        return Err(LoopsError::Mismatch(format!(
+        return Err(EvalError::Shape(format!(
             "estimate has {} poses, reference {}",
             estimate.len(),
             reference.len()
         )));
     }
     if revisit.old >= revisit.end || revisit.end >= estimate.len() {
-        return Err(LoopsError::Mismatch(format!(
+        return Err(EvalError::Shape(format!(
             "revisit steps old {} end {} do not fit {} poses",
             revisit.old,
             revisit.end,
@@ -289,13 +265,13 @@ mod tests {
     fn bad_input_is_an_error() {
         let mut t = square(20.0, 1.25, 0.1);
         let bad = RevisitConfig { radius: f64::NAN, ..RevisitConfig::default() };
-        assert!(matches!(find_revisits(&t, &bad), Err(LoopsError::Config { what: "radius", .. })));
+        assert!(matches!(find_revisits(&t, &bad), Err(EvalError::Config { what: "radius", .. })));
         let r = find_revisits(&t, &RevisitConfig::default()).expect("finds")[0];
-        assert!(matches!(closure_error(&t[..10], &t, &r), Err(LoopsError::Mismatch(_))));
+        assert!(matches!(closure_error(&t[..10], &t, &r), Err(EvalError::Shape(_))));
         t[5].y = f64::INFINITY;
         assert!(matches!(
             find_revisits(&t, &RevisitConfig::default()),
-            Err(LoopsError::NonFinite { index: 5, .. })
+            Err(EvalError::NonFinitePose { index: 5, .. })
         ));
     }
 }

@@ -11,71 +11,51 @@ use segslam_geometry::{Gaussian, Pose2, chi2_quantile};
 use serde::{Deserialize, Serialize};
 use statrs::distribution::{Binomial, ChiSquared, ContinuousCDF, DiscreteCDF};
 
-/// Errors of the NEES computations.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[non_exhaustive]
-pub enum NeesError {
-    /// The covariance cannot be factorised (zero or not positive definite).
-    #[error("NEES: covariance is singular or not positive definite ({0})")]
-    Singular(String),
-    /// A parameter outside its range (dof, runs, confidence).
-    #[error("NEES: {what} = {value} is outside {range}")]
-    OutOfRange {
-        /// Which parameter.
-        what: &'static str,
-        /// The offending value.
-        value: f64,
-        /// The valid range.
-        range: &'static str,
-    },
-    /// Runs of different lengths, or no runs.
-    #[error("NEES: {0}")]
-    Shape(String),
-}
+use crate::EvalError;
 
 /// The NEES of a pose estimate against the truth, Eq. 30, with the additive covariance of
 /// the [`Gaussian`] and the angle residual wrapped.
 ///
 /// # Errors
-/// [`NeesError::Singular`] if the covariance is not positive definite (e.g. zero at the
+/// [`EvalError::Singular`] if the covariance is not positive definite (e.g. zero at the
 /// start of a run).
-pub fn pose_nees(estimate: &Gaussian<Pose2>, truth: &Pose2) -> Result<f64, NeesError> {
-    estimate.mahalanobis_squared(truth).map_err(|e| NeesError::Singular(e.to_string()))
+pub fn pose_nees(estimate: &Gaussian<Pose2>, truth: &Pose2) -> Result<f64, EvalError> {
+    estimate.mahalanobis_squared(truth).map_err(|e| EvalError::Singular(e.to_string()))
 }
 
 /// The NEES of the heading alone, `(θ̂ − θ)² / P_θθ` (1 dof).
 ///
 /// # Errors
-/// [`NeesError::Singular`] if `P_θθ ≤ 0`.
-pub fn heading_nees(estimate: &Gaussian<Pose2>, truth: &Pose2) -> Result<f64, NeesError> {
+/// [`EvalError::Singular`] if `P_θθ ≤ 0`.
+pub fn heading_nees(estimate: &Gaussian<Pose2>, truth: &Pose2) -> Result<f64, EvalError> {
     let var = estimate.cov[(2, 2)];
     if !(var > 0.0 && var.is_finite()) {
-        return Err(NeesError::Singular(format!("heading variance {var}")));
+        return Err(EvalError::Singular(format!("heading variance {var}")));
     }
     let e = segslam_geometry::angle_diff(estimate.mean.theta, truth.theta);
     Ok(e * e / var)
 }
 
-fn check_confidence(confidence: f64) -> Result<(), NeesError> {
+fn check_confidence(confidence: f64) -> Result<(), EvalError> {
     if confidence > 0.0 && confidence < 1.0 {
         Ok(())
     } else {
-        Err(NeesError::OutOfRange { what: "confidence", value: confidence, range: "(0, 1)" })
+        Err(EvalError::OutOfRange { what: "confidence", value: confidence, range: "(0, 1)" })
     }
 }
 
-fn check_counts(dof: usize, runs: usize) -> Result<(), NeesError> {
+fn check_counts(dof: usize, runs: usize) -> Result<(), EvalError> {
     if dof == 0 {
-        return Err(NeesError::OutOfRange { what: "dof", value: 0.0, range: "[1, ∞)" });
+        return Err(EvalError::OutOfRange { what: "dof", value: 0.0, range: "[1, ∞)" });
     }
     if runs == 0 {
-        return Err(NeesError::OutOfRange { what: "runs", value: 0.0, range: "[1, ∞)" });
+        return Err(EvalError::OutOfRange { what: "runs", value: 0.0, range: "[1, ∞)" });
     }
     Ok(())
 }
 
-fn quantile(dof: f64, p: f64) -> Result<f64, NeesError> {
-    chi2_quantile(dof, p).map_err(|_| NeesError::OutOfRange {
+fn quantile(dof: f64, p: f64) -> Result<f64, EvalError> {
+    chi2_quantile(dof, p).map_err(|_| EvalError::OutOfRange {
         what: "chi-square probability",
         value: p,
         range: "(0, 1)",
@@ -104,8 +84,8 @@ impl Band {
 /// Eq. 30's one-sided bound for a single run: `χ²(dof, confidence)` (7.81 for a pose at 95 %).
 ///
 /// # Errors
-/// [`NeesError::OutOfRange`] for `dof = 0` or a confidence outside (0, 1).
-pub fn single_run_bound(dof: usize, confidence: f64) -> Result<f64, NeesError> {
+/// [`EvalError::OutOfRange`] for `dof = 0` or a confidence outside (0, 1).
+pub fn single_run_bound(dof: usize, confidence: f64) -> Result<f64, EvalError> {
     check_counts(dof, 1)?;
     check_confidence(confidence)?;
     quantile(dof as f64, confidence)
@@ -114,8 +94,8 @@ pub fn single_run_bound(dof: usize, confidence: f64) -> Result<f64, NeesError> {
 /// The two-sided band of the ANEES of `runs` runs: `[χ²(N d, (1−c)/2), χ²(N d, (1+c)/2)] / N`.
 ///
 /// # Errors
-/// [`NeesError::OutOfRange`] for zero `dof` or `runs`, or a confidence outside (0, 1).
-pub fn anees_band(dof: usize, runs: usize, confidence: f64) -> Result<Band, NeesError> {
+/// [`EvalError::OutOfRange`] for zero `dof` or `runs`, or a confidence outside (0, 1).
+pub fn anees_band(dof: usize, runs: usize, confidence: f64) -> Result<Band, EvalError> {
     check_counts(dof, runs)?;
     check_confidence(confidence)?;
     let k = (dof * runs) as f64;
@@ -164,14 +144,14 @@ fn order_statistic_quantile(n: u64, m: u64, target: f64) -> f64 {
 ///
 /// # Errors
 /// As [`anees_band`].
-pub fn median_band(dof: usize, runs: usize, confidence: f64) -> Result<Band, NeesError> {
+pub fn median_band(dof: usize, runs: usize, confidence: f64) -> Result<Band, EvalError> {
     check_counts(dof, runs)?;
     check_confidence(confidence)?;
     let n = runs as u64;
     let (m_lo, m_hi) = if n % 2 == 1 { (n.div_ceil(2), n.div_ceil(2)) } else { (n / 2, n / 2 + 1) };
     let p_lo = order_statistic_quantile(n, m_lo, 0.5 * (1.0 - confidence));
     let p_hi = order_statistic_quantile(n, m_hi, 0.5 * (1.0 + confidence));
-    let chi = ChiSquared::new(dof as f64).map_err(|_| NeesError::OutOfRange {
+    let chi = ChiSquared::new(dof as f64).map_err(|_| EvalError::OutOfRange {
         what: "dof",
         value: dof as f64,
         range: "(0, ∞)",
@@ -217,14 +197,14 @@ impl MonteCarloNees {
     /// Statistics of `runs[r][k]` (NEES of run r at step k), all runs of one length.
     ///
     /// # Errors
-    /// [`NeesError::Shape`] for no runs or different lengths; [`NeesError::OutOfRange`] for
+    /// [`EvalError::Shape`] for no runs or different lengths; [`EvalError::OutOfRange`] for
     /// a bad `dof` or `confidence`.
-    pub fn from_runs(runs: &[Vec<f64>], dof: usize, confidence: f64) -> Result<Self, NeesError> {
+    pub fn from_runs(runs: &[Vec<f64>], dof: usize, confidence: f64) -> Result<Self, EvalError> {
         let Some(first) = runs.first() else {
-            return Err(NeesError::Shape("no runs".into()));
+            return Err(EvalError::Shape("no runs".into()));
         };
         if let Some((r, bad)) = runs.iter().enumerate().find(|(_, r)| r.len() != first.len()) {
-            return Err(NeesError::Shape(format!(
+            return Err(EvalError::Shape(format!(
                 "run {r} has {} steps, run 0 has {}",
                 bad.len(),
                 first.len()
@@ -271,7 +251,7 @@ mod tests {
         let h = heading_nees(&g, &Pose2::new(0.1, 0.0, -3.1)).expect("pd");
         assert!((h - dth * dth / 0.01).abs() < 1e-9);
         let zero = Gaussian::new(Pose2::IDENTITY, Matrix3::zeros()).expect("psd");
-        assert!(matches!(pose_nees(&zero, &Pose2::IDENTITY), Err(NeesError::Singular(_))));
+        assert!(matches!(pose_nees(&zero, &Pose2::IDENTITY), Err(EvalError::Singular(_))));
         assert!(heading_nees(&zero, &Pose2::IDENTITY).is_err());
     }
 

@@ -26,11 +26,13 @@
 //! let report = evaluate_relations(&trajectory, &relations, &RelationsConfig::default())?;
 //! assert_eq!(report.matched, 1);
 //! assert!((report.translational.mean - 0.1).abs() < 1e-12);
-//! # Ok::<(), segslam_eval::RelationsError>(())
+//! # Ok::<(), segslam_eval::EvalError>(())
 //! ```
 
 use segslam_geometry::{Pose2, angle_diff};
 use serde::{Deserialize, Serialize};
+
+use crate::EvalError;
 
 /// A pose at a time: one sample of a trajectory (a line of a TUM file).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -61,38 +63,6 @@ pub struct Relation {
     pub delta: Pose2,
 }
 
-/// Errors of trajectory evaluation (relations metric and absolute trajectory error).
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[non_exhaustive]
-pub enum RelationsError {
-    /// A pose or timestamp of an input is NaN or infinite.
-    #[error("{what} #{index} is not finite (timestamp {timestamp})")]
-    NonFinite {
-        /// Which input (`trajectory pose`, `relation`, `reference pose`).
-        what: &'static str,
-        /// Index of the entry in its input.
-        index: usize,
-        /// Its timestamp (may itself be the non-finite value).
-        timestamp: f64,
-    },
-    /// A configuration value outside its valid range.
-    #[error("{what} = {value} is invalid: expected {expected}")]
-    Config {
-        /// Which parameter.
-        what: &'static str,
-        /// Its value.
-        value: f64,
-        /// The valid range, in words.
-        expected: &'static str,
-    },
-    /// Nothing to evaluate.
-    #[error("no {what} to evaluate")]
-    Empty {
-        /// What was missing (`trajectory poses`, `matched relations`, …).
-        what: &'static str,
-    },
-}
-
 /// How relations are matched to a trajectory.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RelationsConfig {
@@ -112,12 +82,12 @@ impl RelationsConfig {
     /// Checks the configuration.
     ///
     /// # Errors
-    /// [`RelationsError::Config`] unless the tolerance is finite and non-negative.
-    pub fn validate(&self) -> Result<(), RelationsError> {
+    /// [`EvalError::Config`] unless the tolerance is finite and non-negative.
+    pub fn validate(&self) -> Result<(), EvalError> {
         if self.tolerance.is_finite() && self.tolerance >= 0.0 {
             Ok(())
         } else {
-            Err(RelationsError::Config {
+            Err(EvalError::Config {
                 what: "tolerance",
                 value: self.tolerance,
                 expected: "a finite number >= 0 (seconds)",
@@ -137,11 +107,11 @@ impl TimeIndex {
     /// Indexes `trajectory` by time.
     ///
     /// # Errors
-    /// [`RelationsError::NonFinite`] for a non-finite timestamp or pose.
-    pub fn new(trajectory: &[StampedPose]) -> Result<Self, RelationsError> {
+    /// [`EvalError::NonFinite`] for a non-finite timestamp or pose.
+    pub fn new(trajectory: &[StampedPose]) -> Result<Self, EvalError> {
         for (index, p) in trajectory.iter().enumerate() {
             if !(p.timestamp.is_finite() && p.pose.is_finite()) {
-                return Err(RelationsError::NonFinite {
+                return Err(EvalError::NonFinite {
                     what: "trajectory pose",
                     index,
                     timestamp: p.timestamp,
@@ -267,10 +237,10 @@ impl std::fmt::Display for RelationsReport {
     }
 }
 
-fn check_relations(relations: &[Relation]) -> Result<(), RelationsError> {
+fn check_relations(relations: &[Relation]) -> Result<(), EvalError> {
     for (index, r) in relations.iter().enumerate() {
         if !(r.t1.is_finite() && r.t2.is_finite() && r.delta.is_finite()) {
-            return Err(RelationsError::NonFinite { what: "relation", index, timestamp: r.t1 });
+            return Err(EvalError::NonFinite { what: "relation", index, timestamp: r.t1 });
         }
     }
     Ok(())
@@ -280,13 +250,13 @@ fn check_relations(relations: &[Relation]) -> Result<(), RelationsError> {
 /// number of relations that did not match.
 ///
 /// # Errors
-/// [`RelationsError::NonFinite`] for a non-finite pose, timestamp or relation;
-/// [`RelationsError::Config`] for a bad tolerance.
+/// [`EvalError::NonFinite`] for a non-finite pose, timestamp or relation;
+/// [`EvalError::Config`] for a bad tolerance.
 pub fn relation_residuals(
     trajectory: &[StampedPose],
     relations: &[Relation],
     config: &RelationsConfig,
-) -> Result<(Vec<RelationResidual>, usize), RelationsError> {
+) -> Result<(Vec<RelationResidual>, usize), EvalError> {
     config.validate()?;
     check_relations(relations)?;
     let index = TimeIndex::new(trajectory)?;
@@ -316,15 +286,15 @@ pub fn relation_residuals(
 /// The relations metric of Kümmerle et al. 2009 (see the module docs).
 ///
 /// # Errors
-/// As [`relation_residuals`]; [`RelationsError::Empty`] when no relation matched.
+/// As [`relation_residuals`]; [`EvalError::Empty`] when no relation matched.
 pub fn evaluate_relations(
     trajectory: &[StampedPose],
     relations: &[Relation],
     config: &RelationsConfig,
-) -> Result<RelationsReport, RelationsError> {
+) -> Result<RelationsReport, EvalError> {
     let (residuals, unmatched) = relation_residuals(trajectory, relations, config)?;
     if residuals.is_empty() {
-        return Err(RelationsError::Empty { what: "matched relations" });
+        return Err(EvalError::Empty { what: "matched relations" });
     }
     Ok(report_from_residuals(&residuals, relations.len(), unmatched, config.tolerance))
 }
@@ -410,7 +380,7 @@ mod tests {
         assert_eq!((res.len(), unmatched), (1, 2));
         assert_eq!(res[0].index, 0);
         let rep = evaluate_relations(&est, &relations[1..], &RelationsConfig::default());
-        assert_eq!(rep, Err(RelationsError::Empty { what: "matched relations" }));
+        assert_eq!(rep, Err(EvalError::Empty { what: "matched relations" }));
     }
 
     #[test]
@@ -427,8 +397,8 @@ mod tests {
     fn bad_input_is_reported() {
         let est = traj(&[(0.0, f64::NAN, 0.0, 0.0)]);
         let e = evaluate_relations(&est, &[], &RelationsConfig::default());
-        assert!(matches!(e, Err(RelationsError::NonFinite { what: "trajectory pose", .. })));
+        assert!(matches!(e, Err(EvalError::NonFinite { what: "trajectory pose", .. })));
         let e = evaluate_relations(&[], &[], &RelationsConfig { tolerance: -1.0 });
-        assert!(matches!(e, Err(RelationsError::Config { what: "tolerance", .. })));
+        assert!(matches!(e, Err(EvalError::Config { what: "tolerance", .. })));
     }
 }

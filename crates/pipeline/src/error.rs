@@ -2,7 +2,7 @@
 
 use segslam_association::AssociationError;
 use segslam_estimators::EstimatorError;
-use segslam_eval::RelationsError;
+use segslam_eval::EvalError;
 use segslam_extraction::ExtractionError;
 use segslam_io::IoError;
 use segslam_sim::SimError;
@@ -67,7 +67,7 @@ pub enum PipelineError {
     Sim(#[from] SimError),
     /// From the evaluation (relations, ATE).
     #[error(transparent)]
-    Eval(#[from] RelationsError),
+    Eval(#[from] EvalError),
 }
 
 impl PipelineError {
