@@ -23,38 +23,10 @@ use nalgebra::Matrix3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use segslam_geometry::{Gaussian, GeometryError, Observation, Pose2};
+use segslam_geometry::{Gaussian, Observation, Pose2};
 use serde::{Deserialize, Serialize};
 
-/// Errors of the consistency scenarios.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[non_exhaustive]
-pub enum ScenarioError {
-    /// A configuration value outside its valid range.
-    #[error("scenario config: {what} = {value} is outside {range}")]
-    Config {
-        /// Which parameter.
-        what: &'static str,
-        /// The offending value.
-        value: f64,
-        /// The valid range, in words.
-        range: &'static str,
-    },
-    /// The noise sequence is shorter than the scenario.
-    #[error("normalised noise has {have} steps, the scenario needs {need}")]
-    NoiseTooShort {
-        /// Steps available.
-        have: usize,
-        /// Steps needed.
-        need: usize,
-    },
-    /// Not enough data for an analysis.
-    #[error("{0}")]
-    NotEnoughData(&'static str),
-    /// A geometry error while building observations.
-    #[error(transparent)]
-    Geometry(#[from] GeometryError),
-}
+use crate::SimError;
 
 /// The paper's three sensors (Section 2.3.1): `R = diag(r, r, r)` (m², m², rad²).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -173,13 +145,8 @@ impl ScenarioRun {
     }
 }
 
-fn check(
-    what: &'static str,
-    value: f64,
-    ok: bool,
-    range: &'static str,
-) -> Result<(), ScenarioError> {
-    if ok && value.is_finite() { Ok(()) } else { Err(ScenarioError::Config { what, value, range }) }
+fn check(what: &'static str, value: f64, ok: bool, range: &'static str) -> Result<(), SimError> {
+    if ok && value.is_finite() { Ok(()) } else { Err(SimError::Config { what, value, range }) }
 }
 
 /// `ẑ = x_RE ⊕ ⊖d`, `d = sqrt(noise_r) n`: an oriented-point observation with `R = r I`.
@@ -189,7 +156,7 @@ fn observe(
     noise_r: f64,
     n: &[f64; 3],
     id: u64,
-) -> Result<Observation, ScenarioError> {
+) -> Result<Observation, SimError> {
     let s = noise_r.sqrt();
     let d = Pose2::new(s * n[0], s * n[1], s * n[2]);
     let z = truth.compose(&d.inverse());
@@ -243,8 +210,8 @@ impl StaticConfig {
     /// Checks every field.
     ///
     /// # Errors
-    /// [`ScenarioError::Config`] naming the bad field.
-    pub fn validate(&self) -> Result<(), ScenarioError> {
+    /// [`SimError::Config`] naming the bad field.
+    pub fn validate(&self) -> Result<(), SimError> {
         check("p0", self.p0, self.p0 >= 0.0, "[0, ∞)")?;
         check("r", self.r, self.r > 0.0, "(0, ∞)")?;
         check("landmark x", self.landmark.x, true, "finite")?;
@@ -270,10 +237,10 @@ impl StaticConfig {
 pub fn static_robot(
     config: &StaticConfig,
     noise: &NormalisedNoise,
-) -> Result<ScenarioRun, ScenarioError> {
+) -> Result<ScenarioRun, SimError> {
     config.validate()?;
     if noise.len() < config.steps {
-        return Err(ScenarioError::NoiseTooShort { have: noise.len(), need: config.steps });
+        return Err(SimError::NoiseTooShort { have: noise.len(), need: config.steps });
     }
     let truth = Pose2::IDENTITY;
     let relative = truth.between(&config.landmark);
@@ -347,8 +314,8 @@ impl MovingConfig {
     /// Checks every field.
     ///
     /// # Errors
-    /// [`ScenarioError::Config`] naming the bad field.
-    pub fn validate(&self) -> Result<(), ScenarioError> {
+    /// [`SimError::Config`] naming the bad field.
+    pub fn validate(&self) -> Result<(), SimError> {
         check("step_length", self.step_length, self.step_length > 0.0, "(0, ∞)")?;
         check("steps", self.steps as f64, self.steps > 0, "[1, ∞)")?;
         for (what, q) in [("q x", self.q[0]), ("q y", self.q[1]), ("q theta", self.q[2])] {
@@ -379,11 +346,11 @@ impl MovingConfig {
 pub fn moving_robot(
     config: &MovingConfig,
     noise: &NormalisedNoise,
-) -> Result<ScenarioRun, ScenarioError> {
+) -> Result<ScenarioRun, SimError> {
     config.validate()?;
     let need = config.steps + 1;
     if noise.len() < need {
-        return Err(ScenarioError::NoiseTooShort { have: noise.len(), need });
+        return Err(SimError::NoiseTooShort { have: noise.len(), need });
     }
     let per = config.steps_per_feature();
     // Features seen at step k: i with per (i − 1) ≤ k ≤ per i.
@@ -436,20 +403,20 @@ pub fn moving_robot(
 /// square of the covariance, the paper's Eq. 28.
 ///
 /// # Errors
-/// [`ScenarioError::Config`] for `p0 ≤ 0`; [`ScenarioError::NotEnoughData`] without a sample
+/// [`SimError::Config`] for `p0 ≤ 0`; [`SimError::NotEnoughData`] without a sample
 /// at `k > 0` or with a non-positive variance.
-pub fn fit_hyperbolic_law(p0: f64, samples: &[(f64, f64)]) -> Result<HyperbolicFit, ScenarioError> {
+pub fn fit_hyperbolic_law(p0: f64, samples: &[(f64, f64)]) -> Result<HyperbolicFit, SimError> {
     check("p0", p0, p0 > 0.0, "(0, ∞)")?;
     let (mut num, mut den) = (0.0, 0.0);
     for &(k, p) in samples {
         if !(p > 0.0 && p.is_finite() && k.is_finite()) {
-            return Err(ScenarioError::NotEnoughData("hyperbolic fit: a variance is not positive"));
+            return Err(SimError::NotEnoughData("hyperbolic fit: a variance is not positive"));
         }
         num += k * (1.0 / p - 1.0 / p0);
         den += k * k;
     }
     if den <= 0.0 {
-        return Err(ScenarioError::NotEnoughData("hyperbolic fit: no sample with k > 0"));
+        return Err(SimError::NotEnoughData("hyperbolic fit: no sample with k > 0"));
     }
     let c = num / den;
     let mut worst: f64 = 0.0;
@@ -473,13 +440,13 @@ pub struct HyperbolicFit {
 /// `max_k (max_s x_s(k) − min_s x_s(k)) / max_s |x_s(k)|` (0 where all are 0).
 ///
 /// # Errors
-/// [`ScenarioError::NotEnoughData`] for fewer than two sequences or different lengths.
-pub fn max_relative_spread(sequences: &[&[f64]]) -> Result<f64, ScenarioError> {
+/// [`SimError::NotEnoughData`] for fewer than two sequences or different lengths.
+pub fn max_relative_spread(sequences: &[&[f64]]) -> Result<f64, SimError> {
     let Some(first) = sequences.first() else {
-        return Err(ScenarioError::NotEnoughData("spread: no sequences"));
+        return Err(SimError::NotEnoughData("spread: no sequences"));
     };
     if sequences.len() < 2 || sequences.iter().any(|s| s.len() != first.len()) {
-        return Err(ScenarioError::NotEnoughData("spread: need two sequences of one length"));
+        return Err(SimError::NotEnoughData("spread: need two sequences of one length"));
     }
     let mut worst: f64 = 0.0;
     for k in 0..first.len() {
@@ -546,11 +513,11 @@ mod tests {
         assert!((o.cov[(0, 0)] - 6e-4).abs() < 1e-18);
         assert!(matches!(
             static_robot(&StaticConfig { p0: -1.0, ..cfg }, &noise),
-            Err(ScenarioError::Config { what: "p0", .. })
+            Err(SimError::Config { what: "p0", .. })
         ));
         assert!(matches!(
             static_robot(&StaticConfig { steps: 11, ..cfg }, &noise),
-            Err(ScenarioError::NoiseTooShort { have: 10, need: 11 })
+            Err(SimError::NoiseTooShort { have: 10, need: 11 })
         ));
     }
 

@@ -38,6 +38,17 @@ pub enum SimError {
     /// A route (list of waypoints) that cannot be followed.
     #[error("route: {0}")]
     InvalidRoute(String),
+    /// The normalised noise sequence of a consistency scenario is shorter than the scenario.
+    #[error("normalised noise has {have} steps, the scenario needs {need}")]
+    NoiseTooShort {
+        /// Steps available.
+        have: usize,
+        /// Steps needed.
+        need: usize,
+    },
+    /// Not enough data for an analysis of a consistency scenario.
+    #[error("{0}")]
+    NotEnoughData(&'static str),
     /// An error of the geometry crate.
     #[error(transparent)]
     Geometry(#[from] GeometryError),
