@@ -77,50 +77,46 @@ pub fn read_tum_from(reader: impl BufRead, label: &Path) -> Result<Vec<StampedPo
 ///
 /// # Errors
 /// [`IoError::File`] if the file cannot be written, [`IoError::Unwritable`] for a
-/// non-finite pose or time.
+/// non-finite pose or time (checked before anything is written).
 pub fn write_tum(path: impl AsRef<Path>, poses: &[StampedPose]) -> Result<(), IoError> {
     let path = path.as_ref();
-    let file = File::create(path).map_err(|source| IoError::File {
-        file: path.to_path_buf(),
-        action: "create",
-        source,
-    })?;
+    check_writable(poses)?;
+    let io = |action: &'static str| {
+        move |source| IoError::File { file: path.to_path_buf(), action, source }
+    };
+    let file = File::create(path).map_err(io("create"))?;
     let mut w = BufWriter::new(file);
-    write_tum_to(&mut w, poses).map_err(|e| match e {
-        TumWriteError::Io(source) => {
-            IoError::File { file: path.to_path_buf(), action: "write", source }
-        }
-        TumWriteError::Value(e) => e,
-    })?;
-    w.flush().map_err(|source| IoError::File { file: path.to_path_buf(), action: "flush", source })
-}
-
-/// Why writing a TUM trajectory to a writer failed.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum TumWriteError {
-    /// The writer failed.
-    #[error(transparent)]
-    Io(#[from] std::io::Error),
-    /// A value cannot be written.
-    #[error(transparent)]
-    Value(IoError),
+    write_lines(&mut w, poses).map_err(io("write"))?;
+    w.flush().map_err(io("flush"))
 }
 
 /// Writes a TUM trajectory to any writer: a `#` header line, then one line per pose.
 ///
 /// # Errors
-/// [`TumWriteError::Value`] for a non-finite pose or time (nothing of that line is written),
-/// [`TumWriteError::Io`] if the writer fails.
-pub fn write_tum_to(mut w: impl Write, poses: &[StampedPose]) -> Result<(), TumWriteError> {
+/// [`IoError::Unwritable`] for a non-finite pose or time (nothing is written then),
+/// [`IoError::File`] (file `<writer>`) if the writer fails.
+pub fn write_tum_to(mut w: impl Write, poses: &[StampedPose]) -> Result<(), IoError> {
+    check_writable(poses)?;
+    write_lines(&mut w, poses).map_err(|source| IoError::File {
+        file: "<writer>".into(),
+        action: "write",
+        source,
+    })
+}
+
+fn check_writable(poses: &[StampedPose]) -> Result<(), IoError> {
+    match poses.iter().position(|p| !(p.timestamp.is_finite() && p.pose.is_finite())) {
+        Some(i) => Err(IoError::Unwritable {
+            what: format!("TUM pose #{i}"),
+            why: format!("not finite: t = {}, pose = {}", poses[i].timestamp, poses[i].pose),
+        }),
+        None => Ok(()),
+    }
+}
+
+fn write_lines(w: &mut impl Write, poses: &[StampedPose]) -> std::io::Result<()> {
     writeln!(w, "# timestamp tx ty tz qx qy qz qw")?;
-    for (i, p) in poses.iter().enumerate() {
-        if !(p.timestamp.is_finite() && p.pose.is_finite()) {
-            return Err(TumWriteError::Value(IoError::Unwritable {
-                what: format!("TUM pose #{i}"),
-                why: format!("not finite: t = {}, pose = {}", p.timestamp, p.pose),
-            }));
-        }
+    for p in poses {
         let [qx, qy, qz, qw] = yaw_to_quaternion(p.pose.theta);
         writeln!(
             w,
@@ -186,6 +182,8 @@ mod tests {
         assert_eq!(e.field(), Some("ty"));
         assert!(matches!(read(""), Err(IoError::NoData { .. })));
         let bad = [StampedPose::new(f64::NAN, Pose2::IDENTITY)];
-        assert!(matches!(write_tum_to(Vec::new(), &bad), Err(TumWriteError::Value(_))));
+        let mut out = Vec::new();
+        assert!(matches!(write_tum_to(&mut out, &bad), Err(IoError::Unwritable { .. })));
+        assert!(out.is_empty(), "nothing written for an unwritable trajectory");
     }
 }
