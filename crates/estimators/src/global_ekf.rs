@@ -6,9 +6,7 @@ use segslam_association::Associator;
 use segslam_geometry::{FeatureKind, Gaussian, Observation, Pose2};
 
 use crate::filter::SpMapFilter;
-use crate::{
-    CovarianceHealth, EkfConfig, Estimator, EstimatorError, FeatureId, MapFeature, UpdateReport,
-};
+use crate::{EkfConfig, Estimator, EstimatorError, FeatureId, UpdateReport};
 
 /// The standard EKF-SLAM: robot and features in the world frame, one full covariance.
 ///
@@ -83,10 +81,6 @@ impl Estimator for GlobalEkf {
         "global_ekf"
     }
 
-    fn predict(&mut self, increment: &Pose2, q: &Matrix3<f64>) -> Result<(), EstimatorError> {
-        self.filter.predict(increment, q)
-    }
-
     fn update(
         &mut self,
         observations: &[Observation],
@@ -95,27 +89,9 @@ impl Estimator for GlobalEkf {
         self.filter.update(observations, associator, false)
     }
 
-    fn robot(&self) -> Gaussian<Pose2> {
-        self.filter.world_robot()
-    }
-
-    fn features(&self) -> Vec<MapFeature> {
-        self.filter.world_features()
-    }
-
-    fn state_dim(&self) -> usize {
-        self.filter.dim()
-    }
-
-    fn remove_feature(&mut self, id: FeatureId) -> Result<(), EstimatorError> {
-        self.filter.remove(id)
-    }
+    spmap_filter_methods!();
 
     fn num_features(&self) -> usize {
         self.filter.elements.len()
-    }
-
-    fn covariance_health(&self) -> Option<CovarianceHealth> {
-        Some(self.filter.health())
     }
 }

@@ -97,6 +97,41 @@
 //! **Architecture invariant:** estimators are deterministic given their configuration and
 //! input; they never read files or draw random numbers.
 
+/// The [`Estimator`] methods every EKF on the shared core (`filter::SpMapFilter`, in its
+/// `filter` field) answers the same way: prediction, the world-frame robot and features, the
+/// state dimension, feature removal and the covariance health.
+macro_rules! spmap_filter_methods {
+    () => {
+        fn predict(
+            &mut self,
+            increment: &segslam_geometry::Pose2,
+            q: &nalgebra::Matrix3<f64>,
+        ) -> Result<(), crate::EstimatorError> {
+            self.filter.predict(increment, q)
+        }
+
+        fn robot(&self) -> segslam_geometry::Gaussian<segslam_geometry::Pose2> {
+            self.filter.world_robot()
+        }
+
+        fn features(&self) -> Vec<crate::MapFeature> {
+            self.filter.world_features()
+        }
+
+        fn state_dim(&self) -> usize {
+            self.filter.dim()
+        }
+
+        fn remove_feature(&mut self, id: crate::FeatureId) -> Result<(), crate::EstimatorError> {
+            self.filter.remove(id)
+        }
+
+        fn covariance_health(&self) -> Option<crate::CovarianceHealth> {
+            Some(self.filter.health())
+        }
+    };
+}
+
 mod config;
 mod dead_reckoning;
 mod error;

@@ -6,9 +6,7 @@ use segslam_association::Associator;
 use segslam_geometry::{Gaussian, Observation, Pose2};
 
 use crate::filter::SpMapFilter;
-use crate::{
-    CovarianceHealth, EkfConfig, Estimator, EstimatorError, FeatureId, MapFeature, UpdateReport,
-};
+use crate::{EkfConfig, Estimator, EstimatorError, UpdateReport};
 
 /// The paper's reference estimate for the moving robot (Section 2.3.2, Fig. 5).
 ///
@@ -61,10 +59,6 @@ impl Estimator for LocalEkf {
         "local_ekf"
     }
 
-    fn predict(&mut self, increment: &Pose2, q: &Matrix3<f64>) -> Result<(), EstimatorError> {
-        self.filter.predict(increment, q)
-    }
-
     fn update(
         &mut self,
         observations: &[Observation],
@@ -75,27 +69,9 @@ impl Estimator for LocalEkf {
         Ok(report)
     }
 
-    fn robot(&self) -> Gaussian<Pose2> {
-        self.filter.world_robot()
-    }
-
-    fn features(&self) -> Vec<MapFeature> {
-        self.filter.world_features()
-    }
-
-    fn state_dim(&self) -> usize {
-        self.filter.dim()
-    }
-
-    fn remove_feature(&mut self, id: FeatureId) -> Result<(), EstimatorError> {
-        self.filter.remove(id)
-    }
+    spmap_filter_methods!();
 
     fn num_features(&self) -> usize {
         self.filter.elements.len() - 1
-    }
-
-    fn covariance_health(&self) -> Option<CovarianceHealth> {
-        Some(self.filter.health())
     }
 }

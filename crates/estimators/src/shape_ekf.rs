@@ -7,10 +7,7 @@ use segslam_geometry::{FeatureKind, Gaussian, Observation, Pose2};
 
 use crate::filter::SpMapFilter;
 use crate::shape::ShapeGates;
-use crate::{
-    CovarianceHealth, Estimator, EstimatorError, FeatureId, MapFeature, ShapeEkfConfig,
-    UpdateReport,
-};
+use crate::{Estimator, EstimatorError, FeatureId, ShapeEkfConfig, UpdateReport};
 
 /// The paper's Section 3.1 (Fig. 9): the standard SPMap EKF of
 /// [`GlobalEkf`](crate::GlobalEkf), and every time segments are added to the map, each new
@@ -80,10 +77,6 @@ impl Estimator for ShapeEkf {
         "shape_ekf"
     }
 
-    fn predict(&mut self, increment: &Pose2, q: &Matrix3<f64>) -> Result<(), EstimatorError> {
-        self.filter.predict(increment, q)
-    }
-
     fn update(
         &mut self,
         observations: &[Observation],
@@ -102,27 +95,9 @@ impl Estimator for ShapeEkf {
         Ok(report)
     }
 
-    fn robot(&self) -> Gaussian<Pose2> {
-        self.filter.world_robot()
-    }
-
-    fn features(&self) -> Vec<MapFeature> {
-        self.filter.world_features()
-    }
-
-    fn state_dim(&self) -> usize {
-        self.filter.dim()
-    }
-
-    fn remove_feature(&mut self, id: FeatureId) -> Result<(), EstimatorError> {
-        self.filter.remove(id)
-    }
+    spmap_filter_methods!();
 
     fn num_features(&self) -> usize {
         self.filter.elements.len()
-    }
-
-    fn covariance_health(&self) -> Option<CovarianceHealth> {
-        Some(self.filter.health())
     }
 }
