@@ -43,7 +43,7 @@ fn mapped(landmarks: usize, sensor: &RangeBearing) -> GlobalEkf {
 }
 
 fn benches() {
-    let mut c = segslam_benches::criterion().configure_from_args();
+    let mut c = segslam_benches::criterion();
     let sensor = RangeBearing::new(0.05, 0.5f64.to_radians()).expect("sensor");
     for n in [300usize, 1000, 2000] {
         let landmarks = (n - 3) / 2;

@@ -13,11 +13,13 @@
 use criterion::Criterion;
 
 /// A Criterion configured for this workspace: no plots (plotters would need a font, see
-/// `../shared/STACK.md`), short but stable measurement.
+/// `../shared/STACK.md`), short but stable measurement by default, then the command line's
+/// arguments (`--warm-up-time`, `--measurement-time`, a filter...), which override the defaults.
 #[must_use]
 pub fn criterion() -> Criterion {
     Criterion::default()
         .without_plots()
         .warm_up_time(std::time::Duration::from_millis(500))
         .measurement_time(std::time::Duration::from_secs(2))
+        .configure_from_args()
 }
