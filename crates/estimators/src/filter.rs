@@ -978,6 +978,11 @@ impl SpMapFilter {
         Ok(w)
     }
 
+    /// The robot's perturbation covariance (robot frame), the block `P_RR`.
+    pub(crate) fn robot_perturbation_covariance(&self) -> Matrix3<f64> {
+        Matrix3::from_fn(|i, j| self.get(i, j))
+    }
+
     /// The full, exactly symmetric covariance (for inspection and tests): `P` itself while
     /// its upper triangle is valid, otherwise a mirrored copy made once and kept until the
     /// state changes.

@@ -71,8 +71,7 @@ impl GlobalEkf {
     /// The robot's perturbation covariance (robot frame), the block `P_RR`.
     #[must_use]
     pub fn robot_perturbation_covariance(&self) -> Matrix3<f64> {
-        let p = self.filter.covariance();
-        Matrix3::from_fn(|i, j| p[(i, j)])
+        self.filter.robot_perturbation_covariance()
     }
 }
 

@@ -51,6 +51,7 @@
 pub mod carmen;
 pub mod datasets;
 mod error;
+mod files;
 pub mod map;
 #[cfg(feature = "mcap")]
 pub mod mcap;

@@ -237,11 +237,7 @@ impl MapSnapshot {
     pub fn write_json(&self, path: impl AsRef<Path>) -> Result<(), IoError> {
         let path = path.as_ref();
         let text = self.to_json()?;
-        std::fs::write(path, text + "\n").map_err(|source| IoError::File {
-            file: path.to_path_buf(),
-            action: "write",
-            source,
-        })
+        crate::files::write_all(path, text + "\n")
     }
 
     /// Reads a JSON document from `path`.
@@ -439,11 +435,7 @@ impl<'a> MapSvg<'a> {
     /// [`IoError::File`] if writing fails.
     pub fn write(&self, path: impl AsRef<Path>) -> Result<(), IoError> {
         let path = path.as_ref();
-        std::fs::write(path, self.render()).map_err(|source| IoError::File {
-            file: path.to_path_buf(),
-            action: "write",
-            source,
-        })
+        crate::files::write_all(path, self.render())
     }
 }
 

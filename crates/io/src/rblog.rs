@@ -41,8 +41,7 @@
 
 use std::collections::HashSet;
 use std::f64::consts::PI;
-use std::fs::File;
-use std::io::{BufRead, BufWriter, Write};
+use std::io::{BufRead, Write};
 use std::path::Path;
 
 use nalgebra::Vector2;
@@ -308,13 +307,7 @@ fn non_negative(f: &mut Fields<'_>, field: &str) -> Result<f64, IoError> {
 pub fn write_rblog(path: impl AsRef<Path>, log: &RbLog) -> Result<(), IoError> {
     let path = path.as_ref();
     check_writable(log)?;
-    let io = |action: &'static str| {
-        move |source| IoError::File { file: path.to_path_buf(), action, source }
-    };
-    let file = File::create(path).map_err(io("create"))?;
-    let mut w = BufWriter::with_capacity(1 << 16, file);
-    write_lines(&mut w, log).map_err(io("write"))?;
-    w.flush().map_err(io("flush"))
+    crate::files::write_with(path, |w| write_lines(w, log))
 }
 
 /// Writes an rb-log to any writer: a `#` header comment, `NOISE`, the `LANDMARK` lines, then

@@ -128,11 +128,7 @@ pub fn write_simulated_log<'a, W: Serialize + ?Sized>(
     }
     w.finish()?;
     write_tum(&paths.truth, truth)?;
-    std::fs::write(&paths.world, world_json + "\n").map_err(|source| IoError::File {
-        file: paths.world.clone(),
-        action: "write",
-        source,
-    })?;
+    crate::files::write_all(&paths.world, world_json + "\n")?;
     Ok(paths)
 }
 

@@ -6,8 +6,7 @@
 //! (`atan2(2(wz + xy), 1 − 2(y² + z²))`); the quaternion must have a non-zero finite norm
 //! (it is normalised). Numbers are written in shortest round-trip form.
 
-use std::fs::File;
-use std::io::{BufRead, BufWriter, Write};
+use std::io::{BufRead, Write};
 use std::path::Path;
 
 use segslam_eval::StampedPose;
@@ -81,13 +80,7 @@ pub fn read_tum_from(reader: impl BufRead, label: &Path) -> Result<Vec<StampedPo
 pub fn write_tum(path: impl AsRef<Path>, poses: &[StampedPose]) -> Result<(), IoError> {
     let path = path.as_ref();
     check_writable(poses)?;
-    let io = |action: &'static str| {
-        move |source| IoError::File { file: path.to_path_buf(), action, source }
-    };
-    let file = File::create(path).map_err(io("create"))?;
-    let mut w = BufWriter::new(file);
-    write_lines(&mut w, poses).map_err(io("write"))?;
-    w.flush().map_err(io("flush"))
+    crate::files::write_with(path, |w| write_lines(w, poses))
 }
 
 /// Writes a TUM trajectory to any writer: a `#` header line, then one line per pose.

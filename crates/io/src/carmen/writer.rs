@@ -70,12 +70,7 @@ impl CarmenWriter<BufWriter<File>> {
     /// whitespace.
     pub fn create(path: impl AsRef<Path>, config: CarmenWriterConfig) -> Result<Self, IoError> {
         let path = path.as_ref();
-        let file = File::create(path).map_err(|source| IoError::File {
-            file: path.to_path_buf(),
-            action: "create",
-            source,
-        })?;
-        Self::new(BufWriter::new(file), path, config)
+        Self::new(crate::files::create_buffered(path)?, path, config)
     }
 }
 

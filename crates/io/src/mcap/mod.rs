@@ -236,12 +236,7 @@ impl RunRecorder<BufWriter<File>> {
     /// written, [`IoError::Config`] for a bad configuration.
     pub fn create(path: impl AsRef<Path>, config: RecorderConfig) -> Result<Self, IoError> {
         let path = path.as_ref();
-        let file = File::create(path).map_err(|source| IoError::File {
-            file: path.to_path_buf(),
-            action: "create",
-            source,
-        })?;
-        Self::new(BufWriter::new(file), path, config)
+        Self::new(crate::files::create_buffered(path)?, path, config)
     }
 }
 
