@@ -29,7 +29,9 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use nalgebra::{Matrix2, Matrix3, Vector2};
 use segslam_association::{Associator, AssociatorConfig};
-use segslam_estimators::{DeadReckoning, EkfConfig, Estimator, GlobalEkf, LocalEkf, RangeBearing};
+use segslam_estimators::{
+    DeadReckoning, EkfConfig, Estimator, GlobalEkf, LocalEkf, RangeBearing, Robocentric,
+};
 use segslam_eval::nees::pose_nees;
 use segslam_eval::{AteAlignment, AteConfig, StampedPose, absolute_trajectory_error};
 use segslam_geometry::{Gaussian, Observation, Odometry, OdometryReading, Pose2};
@@ -191,10 +193,11 @@ fn estimator(name: &str, assoc: &str) -> Result<Box<dyn Estimator>> {
     Ok(match name {
         "ekf" => Box::new(GlobalEkf::new(config, &start)?),
         "local-ekf" => Box::new(LocalEkf::new(config, &start)?),
+        "robocentric" => Box::new(Robocentric::new(config, &start)?),
         "odometry" => Box::new(DeadReckoning::new(&start)?),
         other => bail!(
             "--estimator {other} does not run on rb-logs (point landmarks); choose ekf, \
-             local-ekf or odometry"
+             local-ekf, robocentric or odometry"
         ),
     })
 }

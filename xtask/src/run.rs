@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! cargo xtask run (--dataset NAME | --input FILE | --sim WORLD)
-//!     [--estimator odometry|ekf|local-ekf|ekf-shape] [--assoc known|nn|jcbb]
+//!     [--estimator odometry|ekf|local-ekf|robocentric|ekf-shape] [--assoc known|nn|jcbb]
 //!     [--config FILE.toml] [--out DIR] [--seed S] [--max-scans N]
 //! ```
 //!

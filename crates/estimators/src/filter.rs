@@ -223,6 +223,11 @@ impl SpMapFilter {
         self.elements.iter().find(|e| e.anchor)
     }
 
+    /// The old world frame's estimate in the current base, if the filter has one.
+    pub(crate) fn anchor_estimate(&self) -> Option<Pose2> {
+        self.anchor().map(|e| e.estimate)
+    }
+
     /// `P[i, j]`, read from the lower triangle.
     #[inline]
     pub(crate) fn get(&self, i: usize, j: usize) -> f64 {

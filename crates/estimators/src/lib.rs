@@ -15,17 +15,20 @@
 //!   related to map segments of at least 2 m (parallel, orthogonal, colinear) and the
 //!   relations applied as perfect measurements ([`shape`]) (`ekf-shape`);
 //! - [`LocalEkf`]: the paper's reference estimate of Section 2.3.2, a stochastic change of
-//!   base to the robot (Eq. 29, [`change_of_base`]) before every new feature (`local-ekf`).
+//!   base to the robot (Eq. 29, [`change_of_base`]) before every new feature (`local-ekf`);
+//! - [`Robocentric`]: single-map robocentric mapping (Section 3.3, Fig. 10), the change of
+//!   base to the robot at every prediction, so that updates run with no robot uncertainty
+//!   (`robocentric`).
 //! - Range-bearing point landmarks for all of them: [`RangeBearing`] turns readings into
 //!   point observations, [`MeasurementForm::RangeBearing`] pairs them as range and bearing
 //!   (bearing wrapped), [`EkfConfig::range_bearing`] is the preset.
 //!
 //! [`EstimatorConfig`] builds any of them by name (`odometry`, `ekf`, `ekf-shape`,
-//! `local-ekf`) from a serde configuration, as a `Box<dyn Estimator>`; every estimator reports
+//! `local-ekf`, `robocentric`) from a serde configuration, as a `Box<dyn Estimator>`; every estimator reports
 //! the [`CovarianceHealth`] of its whole state ([`Estimator::covariance_health`]).
 //!
 //! **Planned** (see `docs/architecture.md`, "Estimators"): local map joining (3.2),
-//! robocentric mapping (3.3), the tree of transformations and its optimistic version (3.4),
+//! robocentric map joining, the tree of transformations and its optimistic version (3.4),
 //! first-estimates Jacobians and observability-constrained EKF.
 //!
 //! ## Segments (Section 2.1, Fig. 9)
@@ -110,6 +113,10 @@ macro_rules! spmap_filter_methods {
             self.filter.predict(increment, q)
         }
 
+        spmap_filter_methods!(but_predict);
+    };
+    // All but `predict`, for an estimator that predicts in its own way (the robocentric one).
+    (but_predict) => {
         fn robot(&self) -> segslam_geometry::Gaussian<segslam_geometry::Pose2> {
             self.filter.world_robot()
         }
@@ -143,6 +150,7 @@ mod health;
 mod local_ekf;
 mod measurement;
 mod range_bearing;
+mod robocentric;
 mod select;
 pub mod shape;
 mod shape_ekf;
@@ -160,6 +168,7 @@ pub use measurement::{
     linearize_pairing, range_bearing_measurement,
 };
 pub use range_bearing::RangeBearing;
+pub use robocentric::Robocentric;
 pub use select::EstimatorConfig;
 pub use shape::{RelationLinearization, ShapeConstraint, relation_constraint};
 pub use shape_ekf::ShapeEkf;

@@ -4,8 +4,8 @@ use segslam_geometry::{Gaussian, Pose2};
 use serde::{Deserialize, Serialize};
 
 use crate::{
-    DeadReckoning, EkfConfig, Estimator, EstimatorError, GlobalEkf, LocalEkf, ShapeEkf,
-    ShapeEkfConfig,
+    DeadReckoning, EkfConfig, Estimator, EstimatorError, GlobalEkf, LocalEkf, Robocentric,
+    ShapeEkf, ShapeEkfConfig,
 };
 
 /// Which estimator a run uses, with its configuration. Serialised with a `kind` tag; every
@@ -45,15 +45,19 @@ pub enum EstimatorConfig {
     /// [`LocalEkf`]: the reference estimate of Section 2.3.2 (change of base to the robot
     /// before new features).
     LocalEkf(EkfConfig),
+    /// [`Robocentric`]: single-map robocentric mapping (Section 3.3), the map moved to the
+    /// robot's frame at every prediction.
+    Robocentric(EkfConfig),
 }
 
 impl EstimatorConfig {
     /// The names [`from_name`](Self::from_name) accepts (the `kind` tags).
-    pub const NAMES: [&'static str; 4] = ["odometry", "ekf", "ekf-shape", "local-ekf"];
+    pub const NAMES: [&'static str; 5] =
+        ["odometry", "ekf", "ekf-shape", "local-ekf", "robocentric"];
 
     /// The estimator called `name` with its default configuration: `odometry`, `ekf`
-    /// ([`EkfConfig::robust`]), `ekf-shape` ([`ShapeEkfConfig::robust`]), `local-ekf`
-    /// ([`EkfConfig::robust`]). The paper's exact rules are [`EkfConfig::paper`] and
+    /// ([`EkfConfig::robust`]), `ekf-shape` ([`ShapeEkfConfig::robust`]), `local-ekf` and
+    /// `robocentric` ([`EkfConfig::robust`]). The paper's exact rules are [`EkfConfig::paper`] and
     /// [`ShapeEkfConfig::paper`].
     ///
     /// # Errors
@@ -64,11 +68,13 @@ impl EstimatorConfig {
             "ekf" => Self::Ekf(EkfConfig::robust()),
             "ekf-shape" => Self::EkfShape(ShapeEkfConfig::robust()),
             "local-ekf" => Self::LocalEkf(EkfConfig::robust()),
+            "robocentric" => Self::Robocentric(EkfConfig::robust()),
             other => {
                 return Err(EstimatorError::Config {
                     what: "estimator",
                     value: other.to_owned(),
-                    why: "unknown estimator; choose one of odometry, ekf, ekf-shape, local-ekf",
+                    why: "unknown estimator; choose one of odometry, ekf, ekf-shape, local-ekf, \
+                          robocentric",
                 });
             }
         })
@@ -82,11 +88,13 @@ impl EstimatorConfig {
             Self::Ekf(_) => "ekf",
             Self::EkfShape(_) => "ekf-shape",
             Self::LocalEkf(_) => "local-ekf",
+            Self::Robocentric(_) => "robocentric",
         }
     }
 
     /// The estimator called `name`, keeping this configuration's parameters where they
-    /// carry over: the EKF part of `ekf`, `ekf-shape` and `local-ekf` passes from one to the
+    /// carry over: the EKF part of `ekf`, `ekf-shape`, `local-ekf` and `robocentric` passes
+    /// from one to the
     /// other, and `ekf-shape` keeps its shape part if this already is `ekf-shape` (else
     /// [`ShapeConfig::paper`](crate::ShapeConfig::paper)). What a command line's
     /// `--estimator` does to a configuration file.
@@ -97,13 +105,14 @@ impl EstimatorConfig {
         let fresh = Self::from_name(name)?;
         let ekf = match self {
             Self::Odometry => return Ok(fresh),
-            Self::Ekf(c) | Self::LocalEkf(c) => *c,
+            Self::Ekf(c) | Self::LocalEkf(c) | Self::Robocentric(c) => *c,
             Self::EkfShape(c) => c.ekf,
         };
         Ok(match fresh {
             Self::Odometry => Self::Odometry,
             Self::Ekf(_) => Self::Ekf(ekf),
             Self::LocalEkf(_) => Self::LocalEkf(ekf),
+            Self::Robocentric(_) => Self::Robocentric(ekf),
             Self::EkfShape(s) => {
                 let shape = if let Self::EkfShape(c) = self { c.shape } else { s.shape };
                 Self::EkfShape(ShapeEkfConfig { ekf, shape })
@@ -118,7 +127,7 @@ impl EstimatorConfig {
     pub fn validate(&self) -> Result<(), EstimatorError> {
         match self {
             Self::Odometry => Ok(()),
-            Self::Ekf(c) | Self::LocalEkf(c) => c.validate(),
+            Self::Ekf(c) | Self::LocalEkf(c) | Self::Robocentric(c) => c.validate(),
             Self::EkfShape(c) => c.validate(),
         }
     }
@@ -134,6 +143,7 @@ impl EstimatorConfig {
             Self::Ekf(c) => Box::new(GlobalEkf::new(c, initial)?),
             Self::EkfShape(c) => Box::new(ShapeEkf::new(c, initial)?),
             Self::LocalEkf(c) => Box::new(LocalEkf::new(c, initial)?),
+            Self::Robocentric(c) => Box::new(Robocentric::new(c, initial)?),
         })
     }
 }
@@ -158,7 +168,7 @@ mod tests {
 
     #[test]
     fn names_build_what_they_say() {
-        let expected = ["odometry", "global_ekf", "shape_ekf", "local_ekf"];
+        let expected = ["odometry", "global_ekf", "shape_ekf", "local_ekf", "robocentric"];
         for (name, built_name) in EstimatorConfig::NAMES.iter().zip(expected) {
             let c = EstimatorConfig::from_name(name).expect("known");
             assert_eq!(c.name(), *name);
@@ -228,6 +238,7 @@ mod tests {
         let c = EstimatorConfig::EkfShape(ShapeEkfConfig { ekf: tuned, shape });
         assert_eq!(c.with_kind("ekf").expect("known"), EstimatorConfig::Ekf(tuned));
         assert_eq!(c.with_kind("local-ekf").expect("known"), EstimatorConfig::LocalEkf(tuned));
+        assert_eq!(c.with_kind("robocentric").expect("known"), EstimatorConfig::Robocentric(tuned));
         assert_eq!(c.with_kind("ekf-shape").expect("known"), c);
         let back = EstimatorConfig::Ekf(tuned).with_kind("ekf-shape").expect("known");
         assert_eq!(

@@ -20,7 +20,7 @@ use segslam_association::{
 };
 use segslam_estimators::{
     DeadReckoning, EkfConfig, Estimator, EstimatorConfig, EstimatorError, FeatureId, GlobalEkf,
-    LocalEkf, MapFeature, ShapeEkf, ShapeEkfConfig, StepInput,
+    LocalEkf, MapFeature, Robocentric, ShapeEkf, ShapeEkfConfig, StepInput,
 };
 use segslam_eval::nees::{anees_band, pose_nees};
 use segslam_geometry::nalgebra::{Matrix2, Matrix3, Vector2};
@@ -54,6 +54,12 @@ fn local(g: &Gaussian<Pose2>) -> Result<Box<dyn Estimator>, EstimatorError> {
 fn local_explicit(g: &Gaussian<Pose2>) -> Result<Box<dyn Estimator>, EstimatorError> {
     Ok(Box::new(LocalEkf::new(EkfConfig::explicit(), g)?))
 }
+fn robocentric(g: &Gaussian<Pose2>) -> Result<Box<dyn Estimator>, EstimatorError> {
+    Ok(Box::new(Robocentric::new(EkfConfig::paper(), g)?))
+}
+fn robocentric_range_bearing(g: &Gaussian<Pose2>) -> Result<Box<dyn Estimator>, EstimatorError> {
+    Ok(Box::new(Robocentric::new(EkfConfig::range_bearing_known(), g)?))
+}
 fn global_range_bearing(g: &Gaussian<Pose2>) -> Result<Box<dyn Estimator>, EstimatorError> {
     Ok(Box::new(GlobalEkf::new(EkfConfig::range_bearing_known(), g)?))
 }
@@ -79,6 +85,8 @@ fn estimators() -> Vec<Entry> {
         Entry { name: "global_ekf (range-bearing)", make: global_range_bearing, maps: true },
         Entry { name: "local_ekf", make: local, maps: true },
         Entry { name: "local_ekf (explicit)", make: local_explicit, maps: true },
+        Entry { name: "robocentric", make: robocentric, maps: true },
+        Entry { name: "robocentric (range-bearing)", make: robocentric_range_bearing, maps: true },
         Entry { name: "shape_ekf", make: shape, maps: true },
         Entry { name: "`ekf` (EstimatorConfig::from_name)", make: ekf_by_name, maps: true },
         Entry {

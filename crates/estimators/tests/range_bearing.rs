@@ -5,7 +5,9 @@
 use segslam_association::{
     Associator, Jcbb, JcbbConfig, KnownCorrespondences, NearestNeighbour, NnConfig,
 };
-use segslam_estimators::{EkfConfig, Estimator, GlobalEkf, MeasurementForm, RangeBearing};
+use segslam_estimators::{
+    EkfConfig, Estimator, GlobalEkf, MeasurementForm, RangeBearing, Robocentric,
+};
 use segslam_eval::nees::{anees_band, pose_nees};
 use segslam_geometry::nalgebra::{DMatrix, DVector, Matrix3};
 use segslam_geometry::{Gaussian, Observation, Pose2, angle_diff, wrap_angle};
@@ -405,4 +407,67 @@ fn the_point_distance_gate_closes_no_compatible_pairing() {
         pairings += ra.paired.len();
     }
     assert!(pairings > 1000, "{pairings} pairings");
+}
+
+/// The robocentric EKF keeps the map in the robot's frame, the global one in the world's;
+/// where the models are linear (heading known exactly, tiny noise) the world-frame robot and
+/// landmarks of the two must agree to rounding at every step.
+#[test]
+fn robocentric_agrees_with_the_global_ekf_where_the_model_is_linear() {
+    let c = RbSimConfig { odometry_sd: [1e-3, 1e-3, 0.0], ..small_config(13, 1e-3) };
+    let run = simulate_rb(&c).expect("sim");
+    let sensor = RangeBearing::new(c.range_sd, c.bearing_sd).expect("sensor");
+    let config = EkfConfig::range_bearing_known();
+    let mut global = GlobalEkf::new(config, &known_start()).expect("ekf");
+    let mut rc = Robocentric::new(config, &known_start()).expect("robocentric");
+    let q = q_of(&c);
+    let (mut dx, mut dp, mut df): (f64, f64, f64) = (0.0, 0.0, 0.0);
+    for k in 0..run.steps.len() {
+        let obs = observations(&sensor, &run, k);
+        for est in [&mut global as &mut dyn Estimator, &mut rc] {
+            est.predict(&run.steps[k].odometry, &q).expect("predict");
+            est.update(&obs, &KnownCorrespondences).expect("update");
+        }
+        let (a, b) = (global.robot(), rc.robot());
+        dx = dx.max((a.mean.translation() - b.mean.translation()).norm());
+        dx = dx.max(angle_diff(a.mean.theta, b.mean.theta).abs());
+        dp = dp.max((a.cov - b.cov).amax() / (1e-12 + a.cov.amax()));
+        let (fa, fb) = (global.features(), rc.features());
+        assert_eq!(fa.len(), fb.len(), "step {k}");
+        for (f, g) in fa.iter().zip(&fb) {
+            assert_eq!(f.label, g.label);
+            df = df.max(
+                (f.world_from_feature.translation() - g.world_from_feature.translation()).norm(),
+            );
+        }
+    }
+    println!("robot {dx:.2e} m, covariance {dp:.2e} (relative), landmarks {df:.2e} m");
+    assert_eq!(rc.base_changes(), run.steps.len());
+    assert!(dx < 1e-9 && df < 1e-9, "robot {dx:e}, landmarks {df:e}");
+    assert!(dp < 1e-9, "covariance {dp:e}");
+}
+
+/// Consistency of the robocentric EKF over 50 short runs, as for the global one.
+#[test]
+fn robocentric_robot_anees_over_50_runs() {
+    let runs = 50;
+    let mut finals = Vec::new();
+    for seed in 0..runs {
+        let c = RbSimConfig { laps: 1, turn_step: 0.3, ..small_config(1000 + seed, 0.01) };
+        let run = simulate_rb(&c).expect("sim");
+        let sensor = RangeBearing::new(c.range_sd, c.bearing_sd).expect("sensor");
+        let mut rc =
+            Robocentric::new(EkfConfig::range_bearing_known(), &known_start()).expect("rc");
+        let q = q_of(&c);
+        for k in 0..run.steps.len() {
+            rc.predict(&run.steps[k].odometry, &q).expect("predict");
+            rc.update(&observations(&sensor, &run, k), &KnownCorrespondences).expect("update");
+        }
+        let last = run.steps.last().expect("steps");
+        finals.push(pose_nees(&rc.robot(), &last.truth).expect("nees"));
+    }
+    let band = anees_band(3, runs as usize, 0.95).expect("band");
+    let a = finals.iter().sum::<f64>() / finals.len() as f64;
+    println!("robocentric final ANEES {a:.3}, band [{:.3}, {:.3}]", band.lower, band.upper);
+    assert!(band.contains(a), "final ANEES {a} outside {band:?}");
 }

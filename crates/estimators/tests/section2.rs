@@ -4,7 +4,8 @@
 
 use segslam_association::KnownCorrespondences;
 use segslam_estimators::{
-    DeadReckoning, EkfConfig, Estimator, GlobalEkf, LocalEkf, MeasurementForm, StepInput,
+    DeadReckoning, EkfConfig, Estimator, GlobalEkf, LocalEkf, MeasurementForm, Robocentric,
+    StepInput,
 };
 use segslam_eval::nees::{MonteCarloNees, pose_nees};
 use segslam_geometry::nalgebra::Matrix6;
@@ -215,22 +216,24 @@ fn reinitialisation_follows_the_hyperbolic_law() {
     }
 }
 
-/// Figs. 6-7 at full size (1000 steps, 100 m), 8 runs.
+/// Figs. 6-7 at full size (1000 steps, 100 m), 8 runs; with the robocentric EKF of
+/// Section 3.3 beside the paper's reference local EKF.
 #[test]
-fn moving_robot_global_saturates_local_stays_consistent() {
+fn moving_robot_global_saturates_local_and_robocentric_stay_consistent() {
     let runs = 8;
     let cfg = MovingConfig::paper();
-    let names = ["odometry", "global_ekf", "local_ekf"];
-    let mut var = [[0.0; 3]; 3]; // [estimator][step 250, 500, 1000] mean over runs
-    let mut nees: [Vec<Vec<f64>>; 3] = [Vec::new(), Vec::new(), Vec::new()];
+    let names = ["odometry", "global_ekf", "local_ekf", "robocentric"];
+    let mut var = [[0.0; 3]; 4]; // [estimator][step 250, 500, 1000] mean over runs
+    let mut nees: [Vec<Vec<f64>>; 4] = Default::default();
     for r in 0..runs {
         let run =
             moving_robot(&cfg, &NormalisedNoise::draw(SEED, r, cfg.steps + 1)).expect("scenario");
         let init = run.initial();
-        let mut ests: [Box<dyn Estimator>; 3] = [
+        let mut ests: [Box<dyn Estimator>; 4] = [
             Box::new(DeadReckoning::new(&init).expect("dr")),
             Box::new(GlobalEkf::new(EkfConfig::paper(), &init).expect("ekf")),
             Box::new(LocalEkf::new(EkfConfig::paper(), &init).expect("local")),
+            Box::new(Robocentric::new(EkfConfig::paper(), &init).expect("robocentric")),
         ];
         for (e, est) in ests.iter_mut().enumerate() {
             assert_eq!(est.name(), names[e]);
@@ -248,12 +251,17 @@ fn moving_robot_global_saturates_local_stays_consistent() {
             );
         }
     }
-    let [odo, global, local] = var;
+    let [odo, global, local, robocentric] = var;
     // Odometry and the local EKF grow linearly: doubling the distance doubles the variance
     // (odometry exactly 2.5e-5 per step).
     assert!((odo[2] - 0.025).abs() < 1e-9, "{odo:?}");
     assert!(local[2] / local[1] > 1.8 && local[2] / local[1] < 2.2, "{local:?}");
     assert!(local[2] < 0.8 * odo[2]);
+    // The robocentric EKF grows the same way: with the robot at the origin and no robot
+    // uncertainty at any update, it does not gain the spurious angular information.
+    let rc = robocentric[2] / robocentric[1];
+    assert!(rc > 1.8 && rc < 2.2, "{robocentric:?}");
+    assert!(robocentric[2] < 0.8 * odo[2] && robocentric[2] > 3.0 * global[2]);
     // The global EKF saturates far below both (the paper: about 0.006 rad²).
     assert!(global[2] / global[1] < 1.3, "{global:?}");
     assert!(global[2] < 0.01 && global[2] < 0.3 * local[2], "{global:?}");
@@ -271,6 +279,14 @@ fn moving_robot_global_saturates_local_stays_consistent() {
     assert!((1.0..4.5).contains(&local_median_of_medians), "local {local_median_of_medians}");
     assert!(mc[2].median[last] < 0.05 * mc[1].median[last], "local {}", mc[2].median[last]);
     assert!(mc[2].median[last] < 2.0 * mc[2].single_run_bound, "local {}", mc[2].median[last]);
+    let rc_median_of_medians = segslam_eval::nees::median(&mc[3].median);
+    assert!((1.0..4.5).contains(&rc_median_of_medians), "robocentric {rc_median_of_medians}");
+    assert!(mc[3].median[last] < 0.05 * mc[1].median[last], "robocentric {}", mc[3].median[last]);
+    assert!(
+        mc[3].median[last] < 2.0 * mc[3].single_run_bound,
+        "robocentric {}",
+        mc[3].median[last]
+    );
     // Early on (first 10 m) both EKFs agree with each other (the paper: "very similar during
     // the first 30 m").
     assert!(mc[1].median[99] < mc[1].single_run_bound, "global at 10 m {}", mc[1].median[99]);
