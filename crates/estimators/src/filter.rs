@@ -203,9 +203,20 @@ impl SpMapFilter {
         self.p.nrows()
     }
 
+    /// A filter whose base frame may leave the world ([`new`](Self::new) then
+    /// [`add_anchor`](Self::add_anchor)): the local and robocentric EKFs.
+    pub(crate) fn anchored(
+        initial: &Gaussian<Pose2>,
+        config: &EkfConfig,
+    ) -> Result<Self, EstimatorError> {
+        let mut filter = Self::new(initial, config)?;
+        filter.add_anchor();
+        Ok(filter)
+    }
+
     /// Adds the old world frame as an element: at the start the base *is* the world, so it
     /// sits at the origin with zero covariance (the local EKF).
-    pub(crate) fn add_anchor(&mut self) {
+    fn add_anchor(&mut self) {
         let n = self.dim();
         self.grow(3);
         self.elements.push(Element {

@@ -35,9 +35,7 @@ impl LocalEkf {
     /// # Errors
     /// As [`GlobalEkf::new`](crate::GlobalEkf::new).
     pub fn new(config: EkfConfig, initial: &Gaussian<Pose2>) -> Result<Self, EstimatorError> {
-        let mut filter = SpMapFilter::new(initial, &config)?;
-        filter.add_anchor();
-        Ok(Self { filter, base_changes: 0 })
+        Ok(Self { filter: SpMapFilter::anchored(initial, &config)?, base_changes: 0 })
     }
 
     /// How many changes of base were made so far.
