@@ -47,8 +47,7 @@ impl LocalEkf {
     /// The robot in the current base frame, with its perturbation covariance.
     #[must_use]
     pub fn robot_in_base(&self) -> (Pose2, Matrix3<f64>) {
-        let p = self.filter.covariance();
-        (self.filter.robot, Matrix3::from_fn(|i, j| p[(i, j)]))
+        (self.filter.robot, self.filter.robot_perturbation_covariance())
     }
 }
 

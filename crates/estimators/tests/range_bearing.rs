@@ -293,34 +293,45 @@ fn a_batched_update_equals_sequential_updates() {
     assert!(compared >= 20, "compared {compared} steps");
 }
 
-#[test]
-fn robot_anees_is_within_the_95_percent_band_over_50_runs() {
+/// The robot's NEES at mid-run and at the end of each of 50 short, benign runs (one lap of
+/// a small field, known ids) of the estimator `make` builds, and the 95 % ANEES band.
+fn nees_over_50_runs(
+    make: fn(&Gaussian<Pose2>) -> Box<dyn Estimator>,
+) -> (Vec<f64>, Vec<f64>, segslam_eval::nees::Band) {
     let runs = 50;
-    let mut finals = Vec::new();
-    let mut mids = Vec::new();
+    let (mut mids, mut finals) = (Vec::new(), Vec::new());
     for seed in 0..runs {
         let c = RbSimConfig { laps: 1, turn_step: 0.3, ..small_config(1000 + seed, 0.01) };
         let run = simulate_rb(&c).expect("sim");
         let sensor = RangeBearing::new(c.range_sd, c.bearing_sd).expect("sensor");
-        let mut ekf =
-            GlobalEkf::new(EkfConfig::range_bearing_known(), &known_start()).expect("ekf");
+        let mut est = make(&known_start());
         let q = q_of(&c);
         let mid = run.steps.len() / 2;
         for k in 0..run.steps.len() {
-            ekf.predict(&run.steps[k].odometry, &q).expect("predict");
-            ekf.update(&observations(&sensor, &run, k), &KnownCorrespondences).expect("update");
+            est.predict(&run.steps[k].odometry, &q).expect("predict");
+            est.update(&observations(&sensor, &run, k), &KnownCorrespondences).expect("update");
             if k == mid {
-                mids.push(pose_nees(&ekf.robot(), &run.steps[k].truth).expect("nees"));
+                mids.push(pose_nees(&est.robot(), &run.steps[k].truth).expect("nees"));
             }
         }
         let last = run.steps.last().expect("steps");
-        finals.push(pose_nees(&ekf.robot(), &last.truth).expect("nees"));
+        finals.push(pose_nees(&est.robot(), &last.truth).expect("nees"));
     }
-    let band = anees_band(3, runs as usize, 0.95).expect("band");
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    (mids, finals, anees_band(3, runs as usize, 0.95).expect("band"))
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+#[test]
+fn robot_anees_is_within_the_95_percent_band_over_50_runs() {
+    let (mids, finals, band) = nees_over_50_runs(|g| {
+        Box::new(GlobalEkf::new(EkfConfig::range_bearing_known(), g).expect("ekf"))
+    });
     let (a_mid, a_final) = (mean(&mids), mean(&finals));
     println!(
-        "ANEES over {runs} runs: mid-run {a_mid:.3}, final {a_final:.3}, 95% band [{:.3}, {:.3}]",
+        "ANEES over 50 runs: mid-run {a_mid:.3}, final {a_final:.3}, 95% band [{:.3}, {:.3}]",
         band.lower, band.upper
     );
     assert!(band.contains(a_mid), "mid-run ANEES {a_mid} outside {band:?}");
@@ -450,24 +461,10 @@ fn robocentric_agrees_with_the_global_ekf_where_the_model_is_linear() {
 /// Consistency of the robocentric EKF over 50 short runs, as for the global one.
 #[test]
 fn robocentric_robot_anees_over_50_runs() {
-    let runs = 50;
-    let mut finals = Vec::new();
-    for seed in 0..runs {
-        let c = RbSimConfig { laps: 1, turn_step: 0.3, ..small_config(1000 + seed, 0.01) };
-        let run = simulate_rb(&c).expect("sim");
-        let sensor = RangeBearing::new(c.range_sd, c.bearing_sd).expect("sensor");
-        let mut rc =
-            Robocentric::new(EkfConfig::range_bearing_known(), &known_start()).expect("rc");
-        let q = q_of(&c);
-        for k in 0..run.steps.len() {
-            rc.predict(&run.steps[k].odometry, &q).expect("predict");
-            rc.update(&observations(&sensor, &run, k), &KnownCorrespondences).expect("update");
-        }
-        let last = run.steps.last().expect("steps");
-        finals.push(pose_nees(&rc.robot(), &last.truth).expect("nees"));
-    }
-    let band = anees_band(3, runs as usize, 0.95).expect("band");
-    let a = finals.iter().sum::<f64>() / finals.len() as f64;
+    let (_, finals, band) = nees_over_50_runs(|g| {
+        Box::new(Robocentric::new(EkfConfig::range_bearing_known(), g).expect("robocentric"))
+    });
+    let a = mean(&finals);
     println!("robocentric final ANEES {a:.3}, band [{:.3}, {:.3}]", band.lower, band.upper);
     assert!(band.contains(a), "final ANEES {a} outside {band:?}");
 }
