@@ -85,12 +85,12 @@ pub struct RbSimConfig {
 }
 
 impl RbSimConfig {
-    /// The whole-run benchmark of issue 8: 200 landmarks around a 20 m x 10 m rectangle
+    /// The whole-run benchmark of `docs/performance.md`: 200 landmarks around a 20 m x 10 m rectangle
     /// (field grown by 7 m, landmarks at least 0.5 m apart), 2 laps of 0.1 m steps and 0.1 rad
     /// corner steps (1328 steps), odometry noise `(0.01 m, 0.005 m, 0.2°)` per step, a sensor
     /// of 6 m range and 180° field of view with `σ_r = 0.05 m`, `σ_b = 0.5°`. With seed 1:
     /// 168 landmarks seen and 14.5 observations a step (`cargo test --workspace
-    /// standard_run_has_the_issue_figures -- --nocapture` prints them).
+    /// standard_run_has_the_benchmark_figures -- --nocapture` prints them).
     #[must_use]
     pub fn standard(seed: u64) -> Self {
         Self {
@@ -313,7 +313,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn standard_run_has_the_issue_figures() {
+    fn standard_run_has_the_benchmark_figures() {
         let run = simulate_rb(&RbSimConfig::standard(1)).expect("valid");
         let (seen, per_step) = (run.landmarks_seen(), run.mean_observations());
         println!(

@@ -1,0 +1,78 @@
+//! [`McapRun`]: every message of an MCAP file, read into memory and sorted by kind.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use segslam_geometry::{LaserScan, Odometry};
+
+use super::reader::{McapItem, McapReadConfig, McapSource, PoseRecord, ScanOrigin};
+use crate::IoError;
+use crate::map::MapSnapshot;
+
+/// A whole MCAP run in memory.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct McapRun {
+    /// Scans of segslam's exact channel.
+    pub scans: Vec<LaserScan>,
+    /// Scans of `foxglove.LaserScan` channels, by topic.
+    pub foxglove_scans: BTreeMap<String, Vec<LaserScan>>,
+    /// Odometry.
+    pub odometry: Vec<Odometry>,
+    /// Estimated poses (`segslam.PoseEstimate`, role `estimate`).
+    pub estimates: Vec<PoseRecord>,
+    /// Reference poses (`segslam.PoseEstimate`, role `reference`).
+    pub reference: Vec<PoseRecord>,
+    /// Poses of `foxglove.PoseInFrame` channels, by topic.
+    pub foxglove_poses: BTreeMap<String, Vec<PoseRecord>>,
+    /// Map snapshots.
+    pub maps: Vec<MapSnapshot>,
+    /// Messages skipped, by topic.
+    pub skipped: BTreeMap<String, u64>,
+}
+
+impl McapRun {
+    /// Reads every message of an MCAP file.
+    ///
+    /// # Errors
+    /// [`IoError::File`], [`IoError::Mcap`] for a malformed container,
+    /// [`IoError::McapMessage`] for a message that does not decode.
+    pub fn read(path: impl AsRef<Path>, config: McapReadConfig) -> Result<Self, IoError> {
+        Self::collect(McapSource::open(path, config)?)
+    }
+
+    /// Reads every message of a source.
+    ///
+    /// # Errors
+    /// As [`McapRun::read`].
+    pub fn collect(source: McapSource) -> Result<Self, IoError> {
+        let mut run = Self::default();
+        for item in source {
+            match item? {
+                McapItem::Scan { origin: ScanOrigin::Segslam, scan, .. } => run.scans.push(scan),
+                McapItem::Scan { topic, scan, .. } => {
+                    run.foxglove_scans.entry(topic).or_default().push(scan)
+                }
+                McapItem::Odometry(o) => run.odometry.push(o),
+                McapItem::Pose { role, pose, topic } => match role.as_str() {
+                    "estimate" => run.estimates.push(pose),
+                    "reference" => run.reference.push(pose),
+                    _ => run.foxglove_poses.entry(topic).or_default().push(pose),
+                },
+                McapItem::Map(m) => run.maps.push(m),
+                McapItem::Other { topic, .. } => *run.skipped.entry(topic).or_insert(0) += 1,
+            }
+        }
+        Ok(run)
+    }
+
+    /// The exact scans if there are any, otherwise those of the first `foxglove.LaserScan`
+    /// topic (in name order).
+    #[must_use]
+    pub fn any_scans(&self) -> &[LaserScan] {
+        if self.scans.is_empty() {
+            self.foxglove_scans.values().next().map_or(&[], Vec::as_slice)
+        } else {
+            &self.scans
+        }
+    }
+}
