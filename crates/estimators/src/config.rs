@@ -12,8 +12,18 @@ use crate::{EstimatorError, MeasurementForm};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EkfConfig {
+    /// How the state's errors are parameterised: SPMap perturbations (each element's error in
+    /// its own frame, the default) or the paper's additive world-frame errors of Section 2
+    /// (oriented points and points only).
+    pub state_form: StateForm,
     /// The measurement equation (the paper's implicit pairing constraint by default).
     pub measurement: MeasurementForm,
+    /// The reset of an error-state filter (perturbation form only): after a correction
+    /// `x̂⁺ = x̂ ⊕ p̂`, the error is re-expressed in the corrected frame, `p⁺ = ⊖p̂ ⊕ p`, so
+    /// that each element's (and the robot's) covariance rows and columns turn by its heading
+    /// correction, `G = J2⊕{⊖p̂, 0}` (`O(N²)` per update). SPMap, and the paper, leave it out
+    /// (`false`, the default); `docs/experiments.md` measures what it changes in Section 2.
+    pub reset: bool,
     /// Margin (m) of the geometric gate that an associator may apply to segments: an
     /// observed segment can pair with a map segment only if their extents overlap within
     /// this margin ([`segslam_association::CompatibilityModel::geometric_gate`]).
@@ -31,6 +41,8 @@ pub struct EkfConfig {
     /// `[[1, t], [0, 1]]`, applied to its covariance rows and columns). Linearisations and
     /// the shape constraints' colinearity then look at the segment where it is. `None`: never.
     /// A change of frame, not of the model: to first order the estimate is the same.
+    /// Written `"none"` in a configuration file (TOML has no null).
+    #[serde(with = "none_or_number")]
     pub recenter_distance: Option<f64>,
     /// Unpaired observed segments shorter than this (m) are not added to the map (they are
     /// reported in [`UpdateReport::ignored`](crate::UpdateReport::ignored)); they still pair
@@ -42,7 +54,9 @@ pub struct EkfConfig {
     /// [`UpdateReport::ignored`](crate::UpdateReport::ignored)). An associator at `α = 0.95`
     /// rejects 5 % of correct pairings, and one-to-one association leaves the second piece
     /// of a wall seen in two pieces unpaired: without the guard each becomes a second copy
-    /// of a mapped wall. `None`: every unpaired observation is added (the paper, Eq. 13).
+    /// of a mapped wall. `None` (`"none"` in a configuration file): every unpaired
+    /// observation is added (the paper, Eq. 13).
+    #[serde(with = "none_or_number")]
     pub new_feature_confidence: Option<f64>,
     /// Model noise of segments, `[σ_y (m), σ_θ (rad)]`, added to every observed segment's
     /// covariance (`R ← R + diag(σ_y², σ_θ²)`): a map segment is a straight line and a real
@@ -62,7 +76,9 @@ impl EkfConfig {
     #[must_use]
     pub fn paper() -> Self {
         Self {
+            state_form: StateForm::Perturbation,
             measurement: MeasurementForm::Implicit,
+            reset: false,
             segment_overlap_margin: 0.5,
             segment_overlap_sigmas: 3.0,
             recenter_distance: Some(1.0),
@@ -86,6 +102,13 @@ impl EkfConfig {
     #[must_use]
     pub fn explicit() -> Self {
         Self { measurement: MeasurementForm::Explicit, ..Self::paper() }
+    }
+
+    /// [`paper`](Self::paper) on the paper's additive world-frame state
+    /// ([`StateForm::Additive`]): the filter of Section 2's equations as printed.
+    #[must_use]
+    pub fn additive() -> Self {
+        Self { state_form: StateForm::Additive, ..Self::paper() }
     }
 
     /// Checks every field.
@@ -126,6 +149,86 @@ impl Default for EkfConfig {
     fn default() -> Self {
         Self::robust()
     }
+}
+
+/// `Option<f64>` written as a number or the word `"none"` (TOML has no null; JSON's `null`
+/// is read as `None` too).
+mod none_or_number {
+    use serde::de::{self, Visitor};
+    use serde::{Deserializer, Serializer};
+
+    pub(super) fn serialize<S: Serializer>(v: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
+        match v {
+            Some(x) => s.serialize_f64(*x),
+            None => s.serialize_str("none"),
+        }
+    }
+
+    struct NoneOrNumber;
+
+    impl<'de> Visitor<'de> for NoneOrNumber {
+        type Value = Option<f64>;
+
+        fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str("a number or \"none\"")
+        }
+
+        fn visit_f64<E: de::Error>(self, v: f64) -> Result<Self::Value, E> {
+            Ok(Some(v))
+        }
+
+        fn visit_i64<E: de::Error>(self, v: i64) -> Result<Self::Value, E> {
+            Ok(Some(v as f64))
+        }
+
+        fn visit_u64<E: de::Error>(self, v: u64) -> Result<Self::Value, E> {
+            Ok(Some(v as f64))
+        }
+
+        fn visit_str<E: de::Error>(self, v: &str) -> Result<Self::Value, E> {
+            if v == "none" {
+                Ok(None)
+            } else {
+                Err(E::invalid_value(de::Unexpected::Str(v), &self))
+            }
+        }
+
+        fn visit_none<E: de::Error>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+
+        fn visit_unit<E: de::Error>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+
+        fn visit_some<D: Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+            d.deserialize_any(self)
+        }
+    }
+
+    pub(super) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+        d.deserialize_any(NoneOrNumber)
+    }
+}
+
+/// How an EKF parameterises the errors of its state (the covariance is theirs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StateForm {
+    /// SPMap perturbations (Castellanos & Tardós): each element's true location is
+    /// `x = x̂ ⊕ Bᵀ p`, its error `p` in its own frame, holding only the degrees of freedom its
+    /// symmetries leave; corrections are applied by composition. Every feature kind,
+    /// segments included.
+    #[default]
+    Perturbation,
+    /// The paper's Section 2 as printed (Eqs. 2-14): the state is the stacked world-frame
+    /// locations `x = [x_R, x_F2, ...]` with additive errors `x = x̂ + e` (angles wrapped),
+    /// predicted with `F_x = J1⊕{x̂_R, û}`, `F_u = J2⊕{x̂_R, û}`, corrected by
+    /// `x̂ ← x̂ − W ĥ`, augmented with `G_x = J1⊕{x̂_R, ẑ}`, `G_z = J2⊕{x̂_R, ẑ}`. Oriented
+    /// points (3 dof) and points (`x`, `y`); a segment cannot be an additive state element
+    /// (its symmetry along the line has no additive parameterisation), so segment
+    /// observations are refused.
+    Additive,
 }
 
 fn non_negative(what: &'static str, value: f64) -> Result<(), EstimatorError> {

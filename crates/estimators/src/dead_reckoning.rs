@@ -4,19 +4,20 @@ use nalgebra::Matrix3;
 use segslam_association::Associator;
 use segslam_geometry::{Gaussian, Observation, Pose2};
 
-use crate::estimator::{
-    additive_to_perturbation, check_increment, check_observation, check_psd,
+use crate::checks::{
+    additive_to_perturbation, check_increment, check_initial, check_observation,
     perturbation_to_additive, symmetrize3,
 };
 use crate::{CovarianceHealth, Estimator, EstimatorError, FeatureId, MapFeature, UpdateReport};
 
 /// Odometry integration with first-order covariance propagation; observations are checked,
-/// then ignored, and the map stays empty.
+/// then ignored, and the map stays empty. Registered as `odometry`.
 ///
 /// Same propagation as the EKFs' prediction (SPMap perturbations, paper Eqs. 5-6):
 /// `x̂ ← x̂ ⊕ û`, `P ← J_û P J_ûᵀ + J2⊕{⊖û, 0} Q J2⊕ᵀ`.
 #[derive(Debug, Clone)]
 pub struct DeadReckoning {
+    name: &'static str,
     robot: Pose2,
     /// Covariance of the robot's perturbation (robot frame).
     cov: Matrix3<f64>,
@@ -29,17 +30,26 @@ impl DeadReckoning {
     /// [`EstimatorError::NonFinite`] or [`EstimatorError::NotPositiveDefinite`] for a bad
     /// initial pose or covariance.
     pub fn new(initial: &Gaussian<Pose2>) -> Result<Self, EstimatorError> {
-        if !initial.mean.is_finite() {
-            return Err(EstimatorError::NonFinite { what: "initial robot pose", value: f64::NAN });
-        }
-        check_psd(&initial.cov, "initial robot covariance")?;
-        Ok(Self { robot: initial.mean, cov: additive_to_perturbation(&initial.mean, &initial.cov) })
+        check_initial(initial)?;
+        Ok(Self {
+            name: "odometry",
+            robot: initial.mean,
+            cov: additive_to_perturbation(&initial.mean, &initial.cov),
+        })
+    }
+
+    /// The same estimator under another name (see
+    /// [`GlobalEkf::named`](crate::GlobalEkf::named)).
+    #[must_use]
+    pub fn named(mut self, name: &'static str) -> Self {
+        self.name = name;
+        self
     }
 }
 
 impl Estimator for DeadReckoning {
     fn name(&self) -> &'static str {
-        "odometry"
+        self.name
     }
 
     fn predict(&mut self, increment: &Pose2, q: &Matrix3<f64>) -> Result<(), EstimatorError> {
@@ -88,7 +98,7 @@ impl Estimator for DeadReckoning {
         0
     }
 
-    fn covariance_health(&self) -> Option<CovarianceHealth> {
-        Some(CovarianceHealth::of_matrix3(&self.cov))
+    fn covariance_health(&self) -> CovarianceHealth {
+        CovarianceHealth::of_matrix3(&self.cov)
     }
 }

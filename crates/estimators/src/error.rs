@@ -35,6 +35,27 @@ pub enum EstimatorError {
         /// Why, in words (smallest eigenvalue, failed Cholesky, asymmetry).
         why: String,
     },
+    /// An estimator name that no registry entry has.
+    #[error("unknown estimator `{name}`; choose one of {choices}")]
+    UnknownEstimator {
+        /// The name asked for.
+        name: String,
+        /// The registered names, comma-separated.
+        choices: String,
+    },
+    /// An estimator configuration that does not parse into the estimator's parameters
+    /// (an unknown field, a wrong type), or a registration that breaks the registry's rules.
+    #[error("estimator `{estimator}`: {why}")]
+    BadConfig {
+        /// The estimator's name.
+        estimator: String,
+        /// What is wrong, in words (the parser's message).
+        why: String,
+    },
+    /// A measurement handed to the EKF core that does not fit the state (a Jacobian block
+    /// outside it, a dimension out of range).
+    #[error("invalid measurement: {0}")]
+    InvalidMeasurement(String),
     /// A feature id that is not (or no longer) in the map.
     #[error("no map feature with id {0:?}")]
     UnknownFeature(FeatureId),

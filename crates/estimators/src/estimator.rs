@@ -1,6 +1,6 @@
 //! The [`Estimator`] trait, the project's central contract, and the types it speaks.
 
-use nalgebra::{Matrix3, SymmetricEigen};
+use nalgebra::Matrix3;
 use segslam_association::Associator;
 use segslam_geometry::{FeatureKind, Gaussian, Observation, Pose2};
 use serde::{Deserialize, Serialize};
@@ -73,10 +73,15 @@ pub struct UpdateReport {
     /// Whether the estimator changed its base frame in this call (the local EKF, Eq. 29).
     pub base_changed: bool,
     /// The shape constraints chosen for the features added in this call (paper Section 3.1;
-    /// only [`ShapeEkf`](crate::ShapeEkf) makes them), with what the perfect update did
-    /// with each.
+    /// [`ShapeEkf`](crate::ShapeEkf) and the local maps make them), with what the perfect
+    /// update did with each.
     #[serde(default)]
     pub constraints: Vec<ShapeConstraint>,
+    /// Features merged into others by this call: `(merged feature, the feature it became)`
+    /// (map joining fuses a local map's copy of a wall with the global map's: a pairing of
+    /// map features, which loop closing is made of).
+    #[serde(default)]
+    pub fused: Vec<(FeatureId, FeatureId)>,
 }
 
 /// One step of input, for [`Estimator::step`]: odometry, features to forget, observations.
@@ -116,7 +121,8 @@ pub struct StepInput<'a> {
 ///
 /// Seven methods are required; the rest have defaults built on them.
 pub trait Estimator {
-    /// A short, stable name (`odometry`, `global_ekf`, `local_ekf`, ...).
+    /// The name the estimator is registered under (`odometry`, `ekf`, `ekf-shape`, ...; see
+    /// [`Registry`](crate::Registry)): what run summaries and configurations call it.
     fn name(&self) -> &'static str;
 
     /// Moves the robot by the odometry increment `increment` (`û`, in the robot frame at
@@ -207,102 +213,22 @@ pub trait Estimator {
     }
 
     /// Called once at the end of a run, for estimators that defer work (e.g. joining the
-    /// last local map). Defaults to nothing.
+    /// last local map, which associates its features with the global map through
+    /// `associator`, the run's). Calling it again does nothing more. Defaults to nothing.
     ///
     /// # Errors
     /// Whatever the deferred work reports.
-    fn finish(&mut self) -> Result<(), EstimatorError> {
+    fn finish(&mut self, associator: &dyn Associator) -> Result<(), EstimatorError> {
+        let _ = associator;
         Ok(())
     }
 
     /// The health of the estimator's whole state covariance (symmetry, smallest eigenvalue,
-    /// finiteness), or `None` for an estimator that does not keep one. `O(N³)` in the state
-    /// dimension: for the end of a run, or every few hundred steps (see
-    /// [`CovarianceHealth`]). Defaults to `None`.
-    fn covariance_health(&self) -> Option<CovarianceHealth> {
-        None
+    /// finiteness). `O(N³)` in the state dimension: for the end of a run, or every few
+    /// hundred steps (see [`CovarianceHealth`]). Defaults to the check of the diagonal blocks
+    /// visible through the trait ([`CovarianceHealth::of_diagonal_blocks`]); an estimator
+    /// that keeps a joint covariance reports that instead.
+    fn covariance_health(&self) -> CovarianceHealth {
+        CovarianceHealth::of_diagonal_blocks(self)
     }
-}
-
-/// Tolerance of the symmetry and positive semi-definiteness checks, relative to the largest
-/// entry.
-const PSD_TOL: f64 = 1e-9;
-
-/// Checks that `m` is finite, symmetric and positive semi-definite.
-pub(crate) fn check_psd(m: &Matrix3<f64>, what: &'static str) -> Result<(), EstimatorError> {
-    if let Some(v) = m.iter().find(|v| !v.is_finite()) {
-        return Err(EstimatorError::NonFinite { what, value: *v });
-    }
-    let scale = m.amax().max(f64::MIN_POSITIVE);
-    if (m - m.transpose()).amax() > PSD_TOL * scale {
-        return Err(EstimatorError::NotPositiveDefinite { what, why: "not symmetric".into() });
-    }
-    let min_eig = SymmetricEigen::new(*m).eigenvalues.min();
-    if min_eig < -PSD_TOL * scale {
-        return Err(EstimatorError::NotPositiveDefinite {
-            what,
-            why: format!("smallest eigenvalue {min_eig:e} < 0"),
-        });
-    }
-    Ok(())
-}
-
-/// Checks an odometry increment and its covariance.
-pub(crate) fn check_increment(increment: &Pose2, q: &Matrix3<f64>) -> Result<(), EstimatorError> {
-    for (what, value) in [
-        ("odometry increment x", increment.x),
-        ("odometry increment y", increment.y),
-        ("odometry increment theta", increment.theta),
-    ] {
-        if !value.is_finite() {
-            return Err(EstimatorError::NonFinite { what, value });
-        }
-    }
-    check_psd(q, "odometry covariance Q")
-}
-
-/// Checks one observation: finite pose, and a finite symmetric PSD covariance whose padding
-/// is zero.
-pub(crate) fn check_observation(obs: &Observation) -> Result<(), EstimatorError> {
-    let p = &obs.robot_from_feature;
-    for (what, value) in
-        [("observation x", p.x), ("observation y", p.y), ("observation theta", p.theta)]
-    {
-        if !value.is_finite() {
-            return Err(EstimatorError::NonFinite { what, value });
-        }
-    }
-    let dof = obs.dof();
-    let mut block = Matrix3::zeros();
-    for i in 0..3 {
-        for j in 0..3 {
-            if i < dof && j < dof {
-                block[(i, j)] = obs.cov[(i, j)];
-            } else if obs.cov[(i, j)] != 0.0 {
-                return Err(EstimatorError::NotPositiveDefinite {
-                    what: "observation covariance",
-                    why: format!("padding entry ({i}, {j}) is not zero for a {:?}", obs.kind),
-                });
-            }
-        }
-    }
-    check_psd(&block, "observation covariance")
-}
-
-/// Converts an additive world-frame covariance of a pose into the covariance of its
-/// perturbation (`x = x̂ ⊕ d`): `d ≈ J2⊕{x̂, 0}⁻¹ e`.
-pub(crate) fn additive_to_perturbation(pose: &Pose2, cov: &Matrix3<f64>) -> Matrix3<f64> {
-    let r = pose.j_compose_wrt_second().transpose();
-    symmetrize3(&(r * cov * r.transpose()))
-}
-
-/// Converts the covariance of a pose's perturbation into the additive covariance.
-pub(crate) fn perturbation_to_additive(pose: &Pose2, cov: &Matrix3<f64>) -> Matrix3<f64> {
-    let r = pose.j_compose_wrt_second();
-    symmetrize3(&(r * cov * r.transpose()))
-}
-
-/// `(m + mᵀ) / 2`.
-pub(crate) fn symmetrize3(m: &Matrix3<f64>) -> Matrix3<f64> {
-    0.5 * (m + m.transpose())
 }

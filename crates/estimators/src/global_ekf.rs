@@ -2,13 +2,13 @@
 
 use faer::MatRef;
 use nalgebra::Matrix3;
-use segslam_association::Associator;
 use segslam_geometry::{FeatureKind, Gaussian, Observation, Pose2};
 
-use crate::filter::SpMapFilter;
-use crate::{EkfConfig, Estimator, EstimatorError, FeatureId, UpdateReport};
+use crate::filter::{BasePolicy, SpMapFilter};
+use crate::{EkfConfig, EstimatorError, FeatureId};
 
-/// The standard EKF-SLAM: robot and features in the world frame, one full covariance.
+/// The standard EKF-SLAM: robot and features in the world frame, one full covariance
+/// ([`SpMapFilter`] with [`BasePolicy::World`]).
 ///
 /// - prediction (Eqs. 5-6) with SPMap perturbations;
 /// - update (Eqs. 8-12) with the implicit pairing constraint, or the explicit form
@@ -18,19 +18,37 @@ use crate::{EkfConfig, Estimator, EstimatorError, FeatureId, UpdateReport};
 ///
 /// Outside the first few updates with angular uncertainty this filter is inconsistent:
 /// that is what the paper's Section 2 shows and what `cargo xtask reproduce` reproduces.
+/// Registered as `ekf`.
 #[derive(Debug, Clone)]
 pub struct GlobalEkf {
     filter: SpMapFilter,
+    name: &'static str,
 }
 
 impl GlobalEkf {
-    /// A filter with the robot at `initial` (additive world-frame covariance) and no map.
+    /// A filter with the robot at `initial` (additive world-frame covariance) and no map,
+    /// named `ekf`.
     ///
     /// # Errors
     /// [`EstimatorError::Config`] for a bad configuration, `NonFinite` or
     /// `NotPositiveDefinite` for a bad initial pose or covariance.
     pub fn new(config: EkfConfig, initial: &Gaussian<Pose2>) -> Result<Self, EstimatorError> {
-        Ok(Self { filter: SpMapFilter::new(initial, &config)? })
+        Ok(Self { filter: SpMapFilter::new(initial, &config, BasePolicy::World)?, name: "ekf" })
+    }
+
+    /// The same filter under another name ([`Estimator::name`](crate::Estimator::name)): what
+    /// a [`Registration`](crate::Registration) of a variant (another configuration of this
+    /// filter) builds.
+    #[must_use]
+    pub fn named(mut self, name: &'static str) -> Self {
+        self.name = name;
+        self
+    }
+
+    /// The EKF core.
+    #[must_use]
+    pub fn filter(&self) -> &SpMapFilter {
+        &self.filter
     }
 
     /// The full covariance of the stacked perturbations `[p_R, p_F1, ...]` (robot
@@ -44,7 +62,7 @@ impl GlobalEkf {
     /// its kind, in map order.
     #[must_use]
     pub fn layout(&self) -> Vec<(FeatureId, usize, FeatureKind)> {
-        self.filter.elements.iter().map(|e| (e.id, e.offset, e.kind)).collect()
+        self.filter.elements().iter().map(|e| (e.id, e.offset, e.kind)).collect()
     }
 
     /// The robot rows of the Kalman gain that pairing `observation` with feature `id` would
@@ -59,12 +77,7 @@ impl GlobalEkf {
         observation: &Observation,
         id: FeatureId,
     ) -> Result<Matrix3<f64>, EstimatorError> {
-        let e = self
-            .filter
-            .elements
-            .iter()
-            .position(|e| e.id == id)
-            .ok_or(EstimatorError::UnknownFeature(id))?;
+        let e = self.filter.element_index(id).ok_or(EstimatorError::UnknownFeature(id))?;
         self.filter.robot_gain(observation, e)
     }
 
@@ -75,22 +88,6 @@ impl GlobalEkf {
     }
 }
 
-impl Estimator for GlobalEkf {
-    fn name(&self) -> &'static str {
-        "global_ekf"
-    }
-
-    fn update(
-        &mut self,
-        observations: &[Observation],
-        associator: &dyn Associator,
-    ) -> Result<UpdateReport, EstimatorError> {
-        self.filter.update(observations, associator, false)
-    }
-
-    spmap_filter_methods!();
-
-    fn num_features(&self) -> usize {
-        self.filter.elements.len()
-    }
+impl crate::Estimator for GlobalEkf {
+    spmap_filter_methods!(with_update);
 }

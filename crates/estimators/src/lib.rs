@@ -100,11 +100,28 @@
 //! **Architecture invariant:** estimators are deterministic given their configuration and
 //! input; they never read files or draw random numbers.
 
-/// The [`Estimator`] methods every EKF on the shared core (`filter::SpMapFilter`, in its
-/// `filter` field) answers the same way: prediction, the world-frame robot and features, the
-/// state dimension, feature removal and the covariance health.
+/// The [`Estimator`] methods every estimator on the EKF core ([`SpMapFilter`] in its
+/// `filter` field, its registered name in `name`) answers the same way: the name, the
+/// prediction, the world-frame robot and features, the state dimension and the number of
+/// features, feature removal and the covariance health; `with_update` adds the core's
+/// update.
 macro_rules! spmap_filter_methods {
+    (with_update) => {
+        fn update(
+            &mut self,
+            observations: &[segslam_geometry::Observation],
+            associator: &dyn segslam_association::Associator,
+        ) -> Result<crate::UpdateReport, crate::EstimatorError> {
+            self.filter.update(observations, associator)
+        }
+
+        spmap_filter_methods!();
+    };
     () => {
+        fn name(&self) -> &'static str {
+            self.name
+        }
+
         fn predict(
             &mut self,
             increment: &segslam_geometry::Pose2,
@@ -113,10 +130,6 @@ macro_rules! spmap_filter_methods {
             self.filter.predict(increment, q)
         }
 
-        spmap_filter_methods!(but_predict);
-    };
-    // All but `predict`, for an estimator that predicts in its own way (the robocentric one).
-    (but_predict) => {
         fn robot(&self) -> segslam_geometry::Gaussian<segslam_geometry::Pose2> {
             self.filter.world_robot()
         }
@@ -129,46 +142,64 @@ macro_rules! spmap_filter_methods {
             self.filter.dim()
         }
 
+        fn num_features(&self) -> usize {
+            self.filter.num_features()
+        }
+
         fn remove_feature(&mut self, id: crate::FeatureId) -> Result<(), crate::EstimatorError> {
             self.filter.remove(id)
         }
 
-        fn covariance_health(&self) -> Option<crate::CovarianceHealth> {
-            Some(self.filter.health())
+        fn covariance_health(&self) -> crate::CovarianceHealth {
+            self.filter.health()
         }
     };
 }
 
+pub mod checks;
 mod config;
 mod dead_reckoning;
 mod error;
 mod estimator;
-mod filter;
+mod estimator_config;
+pub mod filter;
 mod frames;
 mod global_ekf;
 mod health;
 mod local_ekf;
+mod local_maps;
 mod measurement;
 mod range_bearing;
+mod registry;
 mod robocentric;
-mod select;
 pub mod shape;
 mod shape_ekf;
 
-pub use config::{EkfConfig, RelationChoice, ShapeConfig, ShapeEkfConfig, ShapeRelation};
+pub use config::{
+    EkfConfig, RelationChoice, ShapeConfig, ShapeEkfConfig, ShapeRelation, StateForm,
+};
 pub use dead_reckoning::DeadReckoning;
 pub use error::EstimatorError;
 pub use estimator::{Estimator, FeatureId, MapFeature, StepInput, UpdateReport};
+pub use estimator_config::EstimatorConfig;
+pub use filter::{
+    BasePolicy, Element, ElementRole, Fusion, JacobianBlock, JoinReport, MAX_JOIN_PASSES,
+    MeasurementBatch, PerfectOutcome, SpMapFilter,
+};
 pub use frames::{BaseChange, change_of_base};
 pub use global_ekf::GlobalEkf;
 pub use health::CovarianceHealth;
 pub use local_ekf::LocalEkf;
+pub use local_maps::{LocalMaps, LocalMapsConfig};
 pub use measurement::{
     ExplicitLinearization, MeasurementForm, MeasurementLinearization, explicit_measurement,
     linearize_pairing, range_bearing_measurement,
 };
 pub use range_bearing::RangeBearing;
+pub use registry::{
+    BuildContext, Capabilities, EstimatorParams, NoParams, Params, Registration, Registry, Variant,
+    builtin_registrations,
+};
 pub use robocentric::Robocentric;
-pub use select::EstimatorConfig;
-pub use shape::{RelationLinearization, ShapeConstraint, relation_constraint};
+pub use shape::{RelationLinearization, ShapeConstraint, ShapeGates, relation_constraint};
 pub use shape_ekf::ShapeEkf;

@@ -2,13 +2,13 @@
 //! robot (Eq. 29) before every new feature.
 
 use nalgebra::Matrix3;
-use segslam_association::Associator;
-use segslam_geometry::{Gaussian, Observation, Pose2};
+use segslam_geometry::{Gaussian, Pose2};
 
-use crate::filter::SpMapFilter;
-use crate::{EkfConfig, Estimator, EstimatorError, UpdateReport};
+use crate::filter::{BasePolicy, SpMapFilter};
+use crate::{EkfConfig, EstimatorError};
 
-/// The paper's reference estimate for the moving robot (Section 2.3.2, Fig. 5).
+/// The paper's reference estimate for the moving robot (Section 2.3.2, Fig. 5):
+/// [`SpMapFilter`] with [`BasePolicy::RobotBeforeNewFeatures`].
 ///
 /// The filter works in a base frame B, at first the world. Before new features are added,
 /// the base moves to the robot's (true) frame: every element is re-expressed as
@@ -19,56 +19,54 @@ use crate::{EkfConfig, Estimator, EstimatorError, UpdateReport};
 /// observation alone, and the EKF updates run with the smallest robot angular covariance,
 /// which keeps linearisation errors small.
 ///
-/// [`robot`](Estimator::robot) and [`features`](Estimator::features) compose through the
-/// old world frame (`x_WE = ⊖x_BW ⊕ x_BE`) with first-order covariances, so that they are
-/// in the world frame like every estimator's. [`state_dim`](Estimator::state_dim) counts
-/// the old world frame's 3 degrees of freedom.
+/// [`robot`](crate::Estimator::robot) and [`features`](crate::Estimator::features) compose
+/// through the old world frame (`x_WE = ⊖x_BW ⊕ x_BE`) with first-order covariances, so that
+/// they are in the world frame like every estimator's.
+/// [`state_dim`](crate::Estimator::state_dim) counts the old world frame's 3 degrees of
+/// freedom. Registered as `local-ekf`.
 #[derive(Debug, Clone)]
 pub struct LocalEkf {
     filter: SpMapFilter,
-    base_changes: usize,
+    name: &'static str,
 }
 
 impl LocalEkf {
-    /// A filter with the robot at `initial` (additive world-frame covariance) and no map.
+    /// A filter with the robot at `initial` (additive world-frame covariance) and no map,
+    /// named `local-ekf`.
     ///
     /// # Errors
     /// As [`GlobalEkf::new`](crate::GlobalEkf::new).
     pub fn new(config: EkfConfig, initial: &Gaussian<Pose2>) -> Result<Self, EstimatorError> {
-        Ok(Self { filter: SpMapFilter::anchored(initial, &config)?, base_changes: 0 })
+        let filter = SpMapFilter::new(initial, &config, BasePolicy::RobotBeforeNewFeatures)?;
+        Ok(Self { filter, name: "local-ekf" })
+    }
+
+    /// The same filter under another name (see [`GlobalEkf::named`](crate::GlobalEkf::named)).
+    #[must_use]
+    pub fn named(mut self, name: &'static str) -> Self {
+        self.name = name;
+        self
+    }
+
+    /// The EKF core.
+    #[must_use]
+    pub fn filter(&self) -> &SpMapFilter {
+        &self.filter
     }
 
     /// How many changes of base were made so far.
     #[must_use]
     pub fn base_changes(&self) -> usize {
-        self.base_changes
+        self.filter.base_changes()
     }
 
     /// The robot in the current base frame, with its perturbation covariance.
     #[must_use]
     pub fn robot_in_base(&self) -> (Pose2, Matrix3<f64>) {
-        (self.filter.robot, self.filter.robot_perturbation_covariance())
+        (self.filter.robot_estimate(), self.filter.robot_perturbation_covariance())
     }
 }
 
-impl Estimator for LocalEkf {
-    fn name(&self) -> &'static str {
-        "local_ekf"
-    }
-
-    fn update(
-        &mut self,
-        observations: &[Observation],
-        associator: &dyn Associator,
-    ) -> Result<UpdateReport, EstimatorError> {
-        let report = self.filter.update(observations, associator, true)?;
-        self.base_changes += usize::from(report.base_changed);
-        Ok(report)
-    }
-
-    spmap_filter_methods!();
-
-    fn num_features(&self) -> usize {
-        self.filter.elements.len() - 1
-    }
+impl crate::Estimator for LocalEkf {
+    spmap_filter_methods!(with_update);
 }

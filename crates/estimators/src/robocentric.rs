@@ -2,13 +2,13 @@
 //! Fig. 10): the map is kept in the robot's frame and moved to the new robot frame at every
 //! motion.
 
-use segslam_association::Associator;
-use segslam_geometry::{Gaussian, Observation, Pose2};
+use segslam_geometry::{Gaussian, Pose2};
 
-use crate::filter::SpMapFilter;
-use crate::{EkfConfig, Estimator, EstimatorError, UpdateReport};
+use crate::filter::{BasePolicy, SpMapFilter};
+use crate::{EkfConfig, EstimatorError};
 
-/// Robocentric SPMap EKF-SLAM: the base frame of the state is always the robot's.
+/// Robocentric SPMap EKF-SLAM: the base frame of the state is always the robot's
+/// ([`SpMapFilter`] with [`BasePolicy::RobotAfterEveryPrediction`]).
 ///
 /// Each prediction composes the robot with the odometry increment in the current base
 /// (robot frame `R_k`), then changes the base to the new robot frame `R_{k+1}` (the
@@ -25,76 +25,64 @@ use crate::{EkfConfig, Estimator, EstimatorError, UpdateReport};
 /// position carries no stochastic information), so after a large correction the segments'
 /// extents are left where they were and the map deforms.
 ///
-/// [`robot`](Estimator::robot) and [`features`](Estimator::features) compose through the
-/// world frame element (`x_WE = ⊖x_RW ⊕ x_RE`, first-order covariances), as in
-/// [`LocalEkf`](crate::LocalEkf); [`state_dim`](Estimator::state_dim) counts W's 3 degrees
-/// of freedom.
+/// [`robot`](crate::Estimator::robot) and [`features`](crate::Estimator::features) compose
+/// through the world frame element (`x_WE = ⊖x_RW ⊕ x_RE`, first-order covariances), as in
+/// [`LocalEkf`](crate::LocalEkf); [`state_dim`](crate::Estimator::state_dim) counts W's 3
+/// degrees of freedom. Registered as `robocentric`.
 #[derive(Debug, Clone)]
 pub struct Robocentric {
     filter: SpMapFilter,
-    base_changes: usize,
+    name: &'static str,
 }
 
 impl Robocentric {
     /// A filter with the robot at `initial` (additive world-frame covariance) and no map;
-    /// the base is the world until the first prediction.
+    /// the base is the world until the first prediction. Named `robocentric`.
     ///
     /// # Errors
     /// As [`GlobalEkf::new`](crate::GlobalEkf::new).
     pub fn new(config: EkfConfig, initial: &Gaussian<Pose2>) -> Result<Self, EstimatorError> {
-        Ok(Self { filter: SpMapFilter::anchored(initial, &config)?, base_changes: 0 })
+        let filter = SpMapFilter::new(initial, &config, BasePolicy::RobotAfterEveryPrediction)?;
+        Ok(Self { filter, name: "robocentric" })
+    }
+
+    /// The same filter under another name (see [`GlobalEkf::named`](crate::GlobalEkf::named)).
+    #[must_use]
+    pub fn named(mut self, name: &'static str) -> Self {
+        self.name = name;
+        self
+    }
+
+    /// The EKF core.
+    #[must_use]
+    pub fn filter(&self) -> &SpMapFilter {
+        &self.filter
     }
 
     /// How many changes of base were made so far (one per accepted prediction).
     #[must_use]
     pub fn base_changes(&self) -> usize {
-        self.base_changes
+        self.filter.base_changes()
     }
 
     /// The world frame seen from the robot, `x̂_RW`.
     #[must_use]
     pub fn world_in_robot_frame(&self) -> Pose2 {
-        self.filter.anchor_estimate().unwrap_or(Pose2::IDENTITY)
+        self.filter.world_frame_estimate().unwrap_or(Pose2::IDENTITY)
     }
 }
 
-impl Estimator for Robocentric {
-    fn name(&self) -> &'static str {
-        "robocentric"
-    }
-
-    fn predict(
-        &mut self,
-        increment: &Pose2,
-        q: &nalgebra::Matrix3<f64>,
-    ) -> Result<(), EstimatorError> {
-        // A rejected increment leaves the state as it was (the core checks before it writes).
-        self.filter.predict(increment, q)?;
-        self.filter.change_base_to_robot()?;
-        self.base_changes += 1;
-        Ok(())
-    }
-
-    fn update(
-        &mut self,
-        observations: &[Observation],
-        associator: &dyn Associator,
-    ) -> Result<UpdateReport, EstimatorError> {
-        self.filter.update(observations, associator, false)
-    }
-
-    spmap_filter_methods!(but_predict);
-
-    fn num_features(&self) -> usize {
-        self.filter.elements.len() - 1
-    }
+impl crate::Estimator for Robocentric {
+    spmap_filter_methods!(with_update);
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Estimator;
     use nalgebra::Matrix3;
     use segslam_association::KnownCorrespondences;
+    use segslam_geometry::Observation;
 
     #[test]
     fn after_every_prediction_the_robot_is_the_exact_origin_of_the_base() {
@@ -113,7 +101,7 @@ mod tests {
         for k in 1..=5 {
             rc.predict(&Pose2::new(0.3, 0.0, 0.05), &q).expect("predicts");
             assert_eq!(rc.base_changes(), k);
-            assert_eq!(rc.filter.robot, Pose2::IDENTITY);
+            assert_eq!(rc.filter.robot_estimate(), Pose2::IDENTITY);
             let prr = rc.filter.robot_perturbation_covariance();
             assert!(prr.iter().all(|&v| v == 0.0), "{prr}");
             // The world is where the robot's world pose says it is: x_RW = ⊖x_WR.

@@ -23,7 +23,7 @@
 //! colinearity's `y` row is not. [`relation_constraint`] returns `h` and both Jacobians; the
 //! unit tests check them against central finite differences, both flips, both signs.
 //!
-//! ## The perfect update
+//! ## The perfect update (`filter::perfect`, shared with map joining)
 //!
 //! With no measurement noise, `S = H P Hᵀ` is singular when a relation is already enforced
 //! (by an earlier constraint, or by two chosen relations that imply each other). The update
@@ -35,16 +35,12 @@
 //! `G = P H_Kᵀ D_K L⁻ᵀ`, `y = L⁻¹ D_K h_K`, `p̂ = −G y` and `P ← P − G Gᵀ`, mirrored to exact
 //! symmetry afterwards.
 
-use faer::linalg::matmul::matmul;
-use faer::{Accum, Mat, Par};
 use nalgebra::{Matrix3, Vector3};
-use segslam_geometry::{
-    FeatureKind, Pose2, apply_perturbation, chi2_quantile, pairing_constraint, wrap_angle,
-};
+use segslam_geometry::{FeatureKind, Pose2, chi2_quantile, pairing_constraint, wrap_angle};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::FRAC_PI_2;
 
-use crate::filter::SpMapFilter;
+use crate::filter::{JacobianBlock, MeasurementBatch, SpMapFilter};
 use crate::{EstimatorError, FeatureId, RelationChoice, ShapeConfig, ShapeRelation};
 
 /// A relation between two segments linearised in their perturbations `p_1 = (dy_1, dθ_1)` and
@@ -137,16 +133,21 @@ pub struct ShapeConstraint {
     pub residual: f64,
 }
 
-/// The chi-square thresholds of a shape configuration, computed once.
+/// A shape configuration with its chi-square thresholds, computed once: what
+/// [`SpMapFilter::constrain`] takes.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct ShapeGates {
-    pub(crate) config: ShapeConfig,
+pub struct ShapeGates {
+    config: ShapeConfig,
     /// `χ²(1, α)` and `χ²(2, α)`.
     thresholds: [f64; 2],
 }
 
 impl ShapeGates {
-    pub(crate) fn new(config: ShapeConfig) -> Result<Self, EstimatorError> {
+    /// The gates of `config`, validated.
+    ///
+    /// # Errors
+    /// [`EstimatorError::Config`] naming the bad field.
+    pub fn new(config: ShapeConfig) -> Result<Self, EstimatorError> {
         config.validate()?;
         let q = |dof: f64| {
             chi2_quantile(dof, config.confidence).map_err(|_| EstimatorError::Config {
@@ -156,6 +157,12 @@ impl ShapeGates {
             })
         };
         Ok(Self { config, thresholds: [q(1.0)?, q(2.0)?] })
+    }
+
+    /// The configuration.
+    #[must_use]
+    pub fn config(&self) -> &ShapeConfig {
+        &self.config
     }
 
     fn threshold(&self, dof: usize) -> f64 {
@@ -168,8 +175,8 @@ impl ShapeGates {
 struct Rows {
     dim: usize,
     h: Vector3<f64>,
-    /// `(element index, H block (dim x 2))` of F1 and F2.
-    blocks: [(usize, Matrix3<f64>); 2],
+    /// The `H` blocks (`dim x 2`) of F1 and F2.
+    blocks: [JacobianBlock; 2],
 }
 
 /// A candidate relation for one new segment.
@@ -181,104 +188,7 @@ struct Candidate {
     rows: Rows,
 }
 
-/// The outcome of the perfect update, per constraint row.
-struct PerfectOutcome {
-    /// Whether each row (in stacking order) was applied.
-    kept: Vec<bool>,
-    /// What each dropped row left of `h` (0 for kept rows).
-    residual: Vec<f64>,
-}
-
-/// Grows the lower Cholesky factor `l` (`k x k`, row-major, over `kept` rows) by row `r` of
-/// the normalised `s` if its conditional variance exceeds `tol`. Returns `(accepted, row of
-/// L⁻¹ s[kept, r], conditional variance)`.
-fn try_grow(
-    l: &mut Vec<Vec<f64>>,
-    kept: &[usize],
-    s: &Mat<f64>,
-    r: usize,
-    tol: f64,
-) -> (bool, Vec<f64>) {
-    let k = kept.len();
-    let mut x = vec![0.0; k];
-    for i in 0..k {
-        let mut acc = s[(kept[i], r)];
-        for j in 0..i {
-            acc -= l[i][j] * x[j];
-        }
-        x[i] = acc / l[i][i];
-    }
-    let c = s[(r, r)] - x.iter().map(|v| v * v).sum::<f64>();
-    if c > tol && c.is_finite() {
-        let mut row = x.clone();
-        row.push(c.sqrt());
-        l.push(row);
-        (true, x)
-    } else {
-        (false, x)
-    }
-}
-
 impl SpMapFilter {
-    /// `S` of one relation from the two elements' covariance blocks, and the reference
-    /// scales `Σ_b H_b P_bb H_bᵀ` of its rows.
-    fn relation_covariance(&self, rows: &Rows) -> (Matrix3<f64>, Vector3<f64>) {
-        let mut s = Matrix3::zeros();
-        let mut reference = Vector3::zeros();
-        for (ea, ha) in rows.blocks {
-            let oa = self.elements[ea].offset;
-            for (eb, hb) in rows.blocks {
-                let ob = self.elements[eb].offset;
-                let p = self.block2(oa, ob);
-                let c = ha * p * hb.transpose();
-                s += c;
-                if ea == eb {
-                    for r in 0..rows.dim {
-                        reference[r] += c[(r, r)];
-                    }
-                }
-            }
-        }
-        (0.5 * (s + s.transpose()), reference)
-    }
-
-    /// The 2x2 block `P[a..a+2, b..b+2]`, padded.
-    fn block2(&self, a: usize, b: usize) -> Matrix3<f64> {
-        let mut m = Matrix3::zeros();
-        for i in 0..2 {
-            for j in 0..2 {
-                m[(i, j)] = self.p[(a + i, b + j)];
-            }
-        }
-        m
-    }
-
-    /// `hᵀ S⁻¹ h` over the rows of `rows` that are not degenerate, and their number.
-    fn relation_distance(&self, rows: &Rows, tol: f64) -> (f64, usize) {
-        let (s, reference) = self.relation_covariance(rows);
-        let d: Vec<f64> = (0..rows.dim)
-            .map(|r| if reference[r] > 0.0 { 1.0 / reference[r].sqrt() } else { 0.0 })
-            .collect();
-        let sn = Mat::from_fn(rows.dim, rows.dim, |i, j| d[i] * s[(i, j)] * d[j]);
-        let mut l = Vec::new();
-        let mut kept = Vec::new();
-        let mut y: Vec<f64> = Vec::new();
-        for (r, &dr) in d.iter().enumerate() {
-            if dr == 0.0 {
-                continue;
-            }
-            let (ok, x) = try_grow(&mut l, &kept, &sn, r, tol);
-            if ok {
-                let k = kept.len();
-                let hr = dr * rows.h[r];
-                let yr = (hr - x.iter().zip(&y).map(|(a, b)| a * b).sum::<f64>()) / l[k][k];
-                y.push(yr);
-                kept.push(r);
-            }
-        }
-        (y.iter().map(|v| v * v).sum(), kept.len())
-    }
-
     /// Linearises `relation` between elements `first` (F1) and `second` (F2).
     fn relation_rows(
         &self,
@@ -287,28 +197,42 @@ impl SpMapFilter {
         relation: ShapeRelation,
     ) -> Result<Rows, EstimatorError> {
         let l = relation_constraint(
-            &self.elements[first].estimate,
-            &self.elements[second].estimate,
+            &self.elements()[first].estimate,
+            &self.elements()[second].estimate,
             relation,
         )?;
-        Ok(Rows { dim: l.dim, h: l.h, blocks: [(first, l.wrt_first), (second, l.wrt_second)] })
+        let block = |e: usize, jacobian: Matrix3<f64>| JacobianBlock {
+            offset: self.elements()[e].offset,
+            dof: 2,
+            jacobian,
+        };
+        Ok(Rows {
+            dim: l.dim,
+            h: l.h,
+            blocks: [block(first, l.wrt_first), block(second, l.wrt_second)],
+        })
     }
 
     /// Fig. 9's `ShapeConstraintsAssociations` and `EKFConstraintsUpdateStep`: each element
-    /// of `new` (segments just added) is related to its nearest compatible map segment, and
-    /// all chosen relations are applied together as perfect measurements.
-    pub(crate) fn constrain(
+    /// of `new` (indices of segments just added) is related to its nearest compatible map
+    /// segment, and all chosen relations are applied together as perfect measurements.
+    /// Relations are frame-free, so this works in any base frame.
+    ///
+    /// # Errors
+    /// Numerical breakdown of the perfect update.
+    pub fn constrain(
         &mut self,
         new: &[usize],
         gates: &ShapeGates,
     ) -> Result<Vec<ShapeConstraint>, EstimatorError> {
         self.sync_upper(); // this module reads and updates the full matrix
-        let cfg = &gates.config;
+        let cfg = gates.config();
         let relations = cfg.relations();
-        let length = |e: usize| self.elements[e].extent.map_or(0.0, |(a, b)| b - a);
-        let is_segment =
-            |e: usize| self.elements[e].kind == FeatureKind::Segment && !self.elements[e].anchor;
-        let references: Vec<usize> = (0..self.elements.len())
+        let length = |e: usize| self.elements()[e].extent.map_or(0.0, |(a, b)| b - a);
+        let is_segment = |e: usize| {
+            self.elements()[e].kind == FeatureKind::Segment && self.elements()[e].is_feature()
+        };
+        let references: Vec<usize> = (0..self.elements().len())
             .filter(|&e| is_segment(e) && length(e) >= cfg.min_length)
             .filter(|e| cfg.relate_new_to_new || !new.contains(e))
             .collect();
@@ -321,7 +245,8 @@ impl SpMapFilter {
             for &m in references.iter().filter(|&&m| m != s) {
                 for &relation in &relations {
                     let rows = self.relation_rows(m, s, relation)?;
-                    let (distance, dof) = self.relation_distance(&rows, cfg.rank_tolerance);
+                    let (distance, dof) =
+                        self.perfect_distance(&rows.blocks, rows.dim, &rows.h, cfg.rank_tolerance);
                     if dof < relation.dim() || distance >= gates.threshold(dof) {
                         continue;
                     }
@@ -338,8 +263,11 @@ impl SpMapFilter {
         if chosen.is_empty() {
             return Ok(Vec::new());
         }
-        let stacked: Vec<Rows> = chosen.iter().map(|(_, c)| c.rows).collect();
-        let outcome = self.correct_perfect(&stacked, cfg.rank_tolerance)?;
+        let mut batch = MeasurementBatch::new();
+        for (_, c) in &chosen {
+            batch.push(c.rows.dim, &c.rows.h, &Matrix3::zeros(), &c.rows.blocks)?;
+        }
+        let outcome = self.correct_perfect(&batch, cfg.rank_tolerance, "shape constraints")?;
         let mut out = Vec::with_capacity(chosen.len());
         let mut r0 = 0;
         for (s, c) in &chosen {
@@ -348,8 +276,8 @@ impl SpMapFilter {
             let residual =
                 outcome.residual[r0..r0 + dim].iter().fold(0.0f64, |a, b| a.max(b.abs()));
             out.push(ShapeConstraint {
-                feature: self.elements[*s].id,
-                reference: self.elements[c.reference].id,
+                feature: self.elements()[*s].id,
+                reference: self.elements()[c.reference].id,
                 relation: c.relation,
                 distance: c.distance,
                 rows_applied: kept,
@@ -358,114 +286,6 @@ impl SpMapFilter {
             r0 += dim;
         }
         Ok(out)
-    }
-
-    /// The perfect (`R = 0`) correction with the stacked `rows` (see the module docs).
-    #[allow(non_snake_case, reason = "the paper's symbols")]
-    fn correct_perfect(
-        &mut self,
-        rows: &[Rows],
-        tol: f64,
-    ) -> Result<PerfectOutcome, EstimatorError> {
-        let n = self.dim();
-        let m: usize = rows.iter().map(|r| r.dim).sum();
-        // C = P Hᵀ (n x m), from the two 2-column blocks of every row.
-        let mut C = Mat::<f64>::zeros(n, m);
-        let mut h = vec![0.0; m];
-        let mut reference = vec![0.0; m];
-        let mut q = 0;
-        for c in rows {
-            let (_, ref_c) = self.relation_covariance(c);
-            for r in 0..c.dim {
-                h[q + r] = c.h[r];
-                reference[q + r] = ref_c[r];
-                for &(e, hb) in &c.blocks {
-                    let o = self.elements[e].offset;
-                    for i in 0..n {
-                        C[(i, q + r)] +=
-                            self.p[(i, o)] * hb[(r, 0)] + self.p[(i, o + 1)] * hb[(r, 1)];
-                    }
-                }
-            }
-            q += c.dim;
-        }
-        // S = H C (m x m), symmetrised, normalised by the reference scales.
-        let d: Vec<f64> =
-            reference.iter().map(|&v| if v > 0.0 { 1.0 / v.sqrt() } else { 0.0 }).collect();
-        let mut S = Mat::<f64>::zeros(m, m);
-        let mut q = 0;
-        for c in rows {
-            for r in 0..c.dim {
-                for col in 0..m {
-                    let mut acc = 0.0;
-                    for &(e, hb) in &c.blocks {
-                        let o = self.elements[e].offset;
-                        acc += hb[(r, 0)] * C[(o, col)] + hb[(r, 1)] * C[(o + 1, col)];
-                    }
-                    S[(q + r, col)] = acc;
-                }
-            }
-            q += c.dim;
-        }
-        let Sn = Mat::from_fn(m, m, |i, j| 0.5 * (S[(i, j)] + S[(j, i)]) * d[i] * d[j]);
-        // Rank-revealing Cholesky in stacking order.
-        let mut L: Vec<Vec<f64>> = Vec::new();
-        let mut kept_rows: Vec<usize> = Vec::new();
-        let mut y: Vec<f64> = Vec::new();
-        let mut kept = vec![false; m];
-        let mut residual = vec![0.0; m];
-        for r in 0..m {
-            let hr = d[r] * h[r];
-            if d[r] == 0.0 {
-                residual[r] = h[r];
-                continue;
-            }
-            let (ok, x) = try_grow(&mut L, &kept_rows, &Sn, r, tol);
-            let cond = hr - x.iter().zip(&y).map(|(a, b)| a * b).sum::<f64>();
-            if ok {
-                let k = kept_rows.len();
-                y.push(cond / L[k][k]);
-                kept_rows.push(r);
-                kept[r] = true;
-            } else {
-                residual[r] = cond / d[r];
-            }
-        }
-        let k = kept_rows.len();
-        if k == 0 {
-            return Ok(PerfectOutcome { kept, residual });
-        }
-        // Gᵀ = L⁻¹ D_K C_Kᵀ (k x n), by forward substitution.
-        let mut Gt = Mat::<f64>::zeros(k, n);
-        for i in 0..k {
-            let r = kept_rows[i];
-            for col in 0..n {
-                let mut acc = d[r] * C[(col, r)];
-                for j in 0..i {
-                    acc -= L[i][j] * Gt[(j, col)];
-                }
-                Gt[(i, col)] = acc / L[i][i];
-            }
-        }
-        let finite = (0..n).all(|j| (0..k).all(|i| Gt[(i, j)].is_finite()))
-            && y.iter().all(|v| v.is_finite());
-        if !finite {
-            return Err(EstimatorError::Diverged { step: "shape constraints" });
-        }
-        let yv = Mat::from_fn(k, 1, |i, _| y[i]);
-        let mut dp = Mat::<f64>::zeros(n, 1);
-        matmul(dp.as_mut(), Accum::Replace, Gt.transpose(), yv.as_ref(), -1.0, Par::Seq);
-        matmul(self.p.as_mut(), Accum::Add, Gt.transpose(), Gt.as_ref(), -1.0, Par::Seq);
-        self.symmetrize();
-        let dpv: Vec<f64> = (0..n).map(|i| dp[(i, 0)]).collect();
-        self.robot = apply_perturbation(&self.robot, FeatureKind::Robot, &dpv[0..3])?;
-        for el in &mut self.elements {
-            let dof = el.kind.dof();
-            el.estimate =
-                apply_perturbation(&el.estimate, el.kind, &dpv[el.offset..el.offset + dof])?;
-        }
-        self.check_finite("shape constraints", 0..0)?;
-        Ok(PerfectOutcome { kept, residual })
     }
 }
 
@@ -635,7 +455,8 @@ mod tests {
             mean: Pose2::new(0.5, 0.2, 0.1),
             cov: Matrix3::from_diagonal(&[robot_var, robot_var, robot_var].into()),
         };
-        let mut f = SpMapFilter::new(&start, &EkfConfig::paper()).expect("filter");
+        let mut f = SpMapFilter::new(&start, &EkfConfig::paper(), crate::BasePolicy::World)
+            .expect("filter");
         for (k, &(pose, a, b)) in walls.iter().enumerate() {
             let seg = Segment::new(pose, a, b).expect("segment");
             let obs = Observation::segment(&seg, &r).expect("obs").with_id(k as u64);
@@ -644,6 +465,19 @@ mod tests {
             f.predict(&Pose2::new(0.5, 0.0, 0.0), &(Matrix3::identity() * 1e-4)).expect("predict");
         }
         f
+    }
+
+    /// The perfect update of `rows`, stacked.
+    fn perfect(
+        f: &mut SpMapFilter,
+        rows: &[Rows],
+        tol: f64,
+    ) -> Result<crate::filter::PerfectOutcome, EstimatorError> {
+        let mut batch = MeasurementBatch::new();
+        for r in rows {
+            batch.push(r.dim, &r.h, &Matrix3::zeros(), &r.blocks)?;
+        }
+        f.correct_perfect(&batch, tol, "test")
     }
 
     fn gates() -> ShapeGates {
@@ -659,13 +493,13 @@ mod tests {
             (Pose2::new(1.0, -1.5, -0.005), -0.4, 0.4),
         ];
         let mut f = filter_with(&walls, r, 1e-4);
-        let heading_before = f.p[(2, 2)];
+        let heading_before = f.get(2, 2);
         let report = f.constrain(&[1, 2], &gates()).expect("constrains");
         assert_eq!(report.len(), 2, "{report:?}");
         assert_eq!(report[0].relation, ShapeRelation::Orthogonal);
         assert_eq!(report[1].relation, ShapeRelation::Parallel);
         for c in &report {
-            assert_eq!(c.reference, f.elements[0].id);
+            assert_eq!(c.reference, f.elements()[0].id);
             assert_eq!(c.rows_applied, 1);
             assert!(c.residual.abs() < 1e-300);
         }
@@ -673,14 +507,14 @@ mod tests {
         for (e, relation) in [(1, ShapeRelation::Orthogonal), (2, ShapeRelation::Parallel)] {
             let rows = f.relation_rows(0, e, relation).expect("rows");
             assert!(rows.h[0].abs() < 1e-12, "{relation:?}: h = {}", rows.h[0]);
-            let (s, reference) = f.relation_covariance(&rows);
+            let (s, reference) = f.perfect_covariance(&rows.blocks, rows.dim);
             assert!(s[(0, 0)] < 1e-12 * reference[0], "{relation:?}: S = {:e}", s[(0, 0)]);
         }
         let health = f.health();
         assert!(health.is_healthy(), "{health:?}");
-        assert!(health.symmetry_error.abs() < 1e-300);
+        assert!(health.max_asymmetry.abs() < 1e-300);
         // The robot's heading uncertainty went down: the map's first wall now fixes it.
-        assert!(f.p[(2, 2)] < 0.9 * heading_before, "{} vs {heading_before}", f.p[(2, 2)]);
+        assert!(f.get(2, 2) < 0.9 * heading_before, "{} vs {heading_before}", f.get(2, 2));
         let again = f.constrain(&[1, 2], &gates()).expect("constrains again");
         assert!(again.is_empty() || again.iter().all(|c| c.rows_applied == 0), "{again:?}");
     }
@@ -692,25 +526,25 @@ mod tests {
             [(Pose2::new(0.0, 1.5, 0.0), -2.0, 2.0), (Pose2::new(0.0, -1.5, 0.01), -1.0, 1.0)];
         let mut f = filter_with(&walls, r, 1e-3);
         let rows = f.relation_rows(0, 1, ShapeRelation::Parallel).expect("rows");
-        let first = f.correct_perfect(&[rows], 1e-9).expect("applies");
+        let first = perfect(&mut f, &[rows], 1e-9).expect("applies");
         assert_eq!(first.kept, vec![true]);
         // The same relation again, relinearised: S is zero up to rounding.
-        let before = f.p.clone();
-        let estimates: Vec<Pose2> = f.elements.iter().map(|e| e.estimate).collect();
+        let before = f.covariance().to_owned();
+        let estimates: Vec<Pose2> = f.elements().iter().map(|e| e.estimate).collect();
         let rows = f.relation_rows(0, 1, ShapeRelation::Parallel).expect("rows");
-        let (s, reference) = f.relation_covariance(&rows);
+        let (s, reference) = f.perfect_covariance(&rows.blocks, rows.dim);
         assert!(s[(0, 0)].abs() < 1e-12 * reference[0]);
-        let second = f.correct_perfect(&[rows], 1e-9).expect("skips");
+        let second = perfect(&mut f, &[rows], 1e-9).expect("skips");
         assert_eq!(second.kept, vec![false]);
         assert!(second.residual[0].abs() < 1e-12);
-        assert_eq!(f.p, before, "a skipped constraint changes nothing");
-        assert!(f.elements.iter().zip(&estimates).all(|(e, x)| e.estimate == *x));
+        assert_eq!(f.covariance().to_owned(), before, "a skipped constraint changes nothing");
+        assert!(f.elements().iter().zip(&estimates).all(|(e, x)| e.estimate == *x));
         // Two relations that imply each other in one stack: parallel 0-1 and colinear 0-1
         // (whose θ row is the same constraint): the colinear θ row is dropped.
         let mut g = filter_with(&walls, r, 1e-3);
         let a = g.relation_rows(0, 1, ShapeRelation::Parallel).expect("rows");
         let b = g.relation_rows(0, 1, ShapeRelation::Colinear).expect("rows");
-        let out = g.correct_perfect(&[a, b], 1e-9).expect("applies");
+        let out = perfect(&mut g, &[a, b], 1e-9).expect("applies");
         assert_eq!(out.kept, vec![true, true, false]);
         assert!(g.health().is_healthy());
     }
@@ -722,7 +556,8 @@ mod tests {
         let walls =
             [(Pose2::new(0.0, 1.5, 0.0), -2.0, 2.0), (Pose2::new(3.0, 0.0, 1.5), -1.0, 1.0)];
         let start = Gaussian { mean: Pose2::IDENTITY, cov: Matrix3::zeros() };
-        let mut f = SpMapFilter::new(&start, &EkfConfig::paper()).expect("filter");
+        let mut f = SpMapFilter::new(&start, &EkfConfig::paper(), crate::BasePolicy::World)
+            .expect("filter");
         for (k, &(pose, a, b)) in walls.iter().enumerate() {
             let seg = Segment::new(pose, a, b).expect("segment");
             let obs = Observation::segment(&seg, &Matrix2::zeros()).expect("obs").with_id(k as u64);
@@ -731,7 +566,7 @@ mod tests {
         let report = f.constrain(&[1], &gates()).expect("no panic");
         assert!(report.is_empty(), "{report:?}");
         let rows = f.relation_rows(0, 1, ShapeRelation::Orthogonal).expect("rows");
-        let out = f.correct_perfect(&[rows], 1e-9).expect("no panic");
+        let out = perfect(&mut f, &[rows], 1e-9).expect("no panic");
         assert_eq!(out.kept, vec![false]);
         assert!((out.residual[0] - (1.5 - FRAC_PI_2)).abs() < 1e-12, "{:?}", out.residual);
     }

@@ -5,9 +5,9 @@ use nalgebra::Matrix3;
 use segslam_association::Associator;
 use segslam_geometry::{FeatureKind, Gaussian, Observation, Pose2};
 
-use crate::filter::SpMapFilter;
+use crate::filter::{BasePolicy, SpMapFilter};
 use crate::shape::ShapeGates;
-use crate::{Estimator, EstimatorError, FeatureId, ShapeEkfConfig, UpdateReport};
+use crate::{EstimatorError, FeatureId, ShapeEkfConfig, UpdateReport};
 
 /// The paper's Section 3.1 (Fig. 9): the standard SPMap EKF of
 /// [`GlobalEkf`](crate::GlobalEkf), and every time segments are added to the map, each new
@@ -17,11 +17,12 @@ use crate::{Estimator, EstimatorError, FeatureId, ShapeEkfConfig, UpdateReport};
 /// and the chosen relations are applied together as perfect measurements (`R = 0`, no added
 /// noise), dropping the rows that are already enforced (see [`crate::shape`] for the math).
 ///
-/// What was constrained is in [`UpdateReport::constraints`]. Selected by name as `ekf-shape`
-/// ([`EstimatorConfig`](crate::EstimatorConfig)).
+/// What was constrained is in [`UpdateReport::constraints`]. Registered as `ekf-shape`
+/// ([`Registry`](crate::Registry)).
 #[derive(Debug, Clone)]
 pub struct ShapeEkf {
     filter: SpMapFilter,
+    name: &'static str,
     gates: ShapeGates,
     /// Constraints applied so far (at least one row each).
     applied: usize,
@@ -35,13 +36,27 @@ impl ShapeEkf {
     /// `NotPositiveDefinite` for a bad initial pose or covariance.
     pub fn new(config: ShapeEkfConfig, initial: &Gaussian<Pose2>) -> Result<Self, EstimatorError> {
         let gates = ShapeGates::new(config.shape)?;
-        Ok(Self { filter: SpMapFilter::new(initial, &config.ekf)?, gates, applied: 0 })
+        let filter = SpMapFilter::new(initial, &config.ekf, BasePolicy::World)?;
+        Ok(Self { filter, name: "ekf-shape", gates, applied: 0 })
+    }
+
+    /// The same filter under another name (see [`GlobalEkf::named`](crate::GlobalEkf::named)).
+    #[must_use]
+    pub fn named(mut self, name: &'static str) -> Self {
+        self.name = name;
+        self
+    }
+
+    /// The EKF core.
+    #[must_use]
+    pub fn filter(&self) -> &SpMapFilter {
+        &self.filter
     }
 
     /// The configuration.
     #[must_use]
     pub fn config(&self) -> ShapeEkfConfig {
-        ShapeEkfConfig { ekf: self.filter.config, shape: self.gates.config }
+        ShapeEkfConfig { ekf: *self.filter.config(), shape: *self.gates.config() }
     }
 
     /// The full covariance of the stacked perturbations `[p_R, p_F1, ...]`, as
@@ -55,7 +70,7 @@ impl ShapeEkf {
     /// its kind, in map order.
     #[must_use]
     pub fn layout(&self) -> Vec<(FeatureId, usize, FeatureKind)> {
-        self.filter.elements.iter().map(|e| (e.id, e.offset, e.kind)).collect()
+        self.filter.elements().iter().map(|e| (e.id, e.offset, e.kind)).collect()
     }
 
     /// The number of shape constraints applied so far (with at least one row).
@@ -71,23 +86,16 @@ impl ShapeEkf {
     }
 }
 
-impl Estimator for ShapeEkf {
-    fn name(&self) -> &'static str {
-        "shape_ekf"
-    }
-
+impl crate::Estimator for ShapeEkf {
     fn update(
         &mut self,
         observations: &[Observation],
         associator: &dyn Associator,
     ) -> Result<UpdateReport, EstimatorError> {
-        let mut report = self.filter.update(observations, associator, false)?;
+        let mut report = self.filter.update(observations, associator)?;
         if !report.added.is_empty() {
-            let new: Vec<usize> = report
-                .added
-                .iter()
-                .filter_map(|(_, id)| self.filter.elements.iter().position(|e| e.id == *id))
-                .collect();
+            let new: Vec<usize> =
+                report.added.iter().filter_map(|(_, id)| self.filter.element_index(*id)).collect();
             report.constraints = self.filter.constrain(&new, &self.gates)?;
             self.applied += report.constraints.iter().filter(|c| c.rows_applied > 0).count();
         }
@@ -95,8 +103,4 @@ impl Estimator for ShapeEkf {
     }
 
     spmap_filter_methods!();
-
-    fn num_features(&self) -> usize {
-        self.filter.elements.len()
-    }
 }

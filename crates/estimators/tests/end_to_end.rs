@@ -158,7 +158,7 @@ fn run(
             num_features: est.num_features(),
         });
     }
-    let health = est.covariance_health().expect("an EKF reports its health");
+    let health = est.covariance_health();
     Run { steps, features: est.features(), health }
 }
 

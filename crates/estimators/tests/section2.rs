@@ -222,7 +222,7 @@ fn reinitialisation_follows_the_hyperbolic_law() {
 fn moving_robot_global_saturates_local_and_robocentric_stay_consistent() {
     let runs = 8;
     let cfg = MovingConfig::paper();
-    let names = ["odometry", "global_ekf", "local_ekf", "robocentric"];
+    let names = ["odometry", "ekf", "local-ekf", "robocentric"];
     let mut var = [[0.0; 3]; 4]; // [estimator][step 250, 500, 1000] mean over runs
     let mut nees: [Vec<Vec<f64>>; 4] = Default::default();
     for r in 0..runs {

@@ -109,8 +109,8 @@ fn recentring_changes_the_frame_not_the_estimate() {
     assert_eq!(rp.mean, rm.mean);
     assert!((rp.cov - rm.cov).amax() < 1e-18);
     // The re-centred filter's covariance is still exactly symmetric and healthy.
-    let h = moved.covariance_health().expect("health");
-    assert!(h.is_healthy() && h.symmetry_error.abs() < 1e-300, "{h:?}");
+    let h = moved.covariance_health();
+    assert!(h.is_healthy() && h.max_asymmetry.abs() < 1e-300, "{h:?}");
     // And the next observation gives the same correction to first order: the two differ by
     // a small fraction of the correction itself (linearisation at another point).
     let mut predicted = Pose2::IDENTITY;

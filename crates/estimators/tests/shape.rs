@@ -75,7 +75,7 @@ fn each_new_segment_gets_the_relation_it_has_with_the_long_wall() {
         assert!(l.h.norm() < 1e-8, "{c:?}: h = {}", l.h);
     }
     assert_eq!(ekf.constraints_applied(), 3);
-    let h = ekf.covariance_health().expect("health");
+    let h = ekf.covariance_health();
     assert!(h.is_healthy(), "{h:?}");
     // The perfect constraints made some directions exactly known: the covariance is
     // singular (to rounding), not negative.
@@ -128,7 +128,7 @@ fn two_constraints_that_say_the_same_are_applied_once() {
     assert_eq!((c[0].rows_applied, c[1].rows_applied), (1, 0), "{c:?}");
     assert!(c[1].residual.abs() < 1e-9, "{c:?}");
     assert_eq!(ekf.constraints_applied(), 1);
-    assert!(ekf.covariance_health().expect("health").is_healthy());
+    assert!(ekf.covariance_health().is_healthy());
 }
 
 #[test]

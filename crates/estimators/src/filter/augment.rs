@@ -1,0 +1,181 @@
+//! The state growing and shrinking, and moving: new features (paper Eqs. 13-14), frames,
+//! removal (marginalisation), and the stochastic change of base to the robot (Eq. 29).
+
+use faer::Mat;
+use nalgebra::Vector3;
+use segslam_geometry::{FeatureKind, Observation, Pose2, new_feature_jacobians};
+
+use super::{Element, ElementRole, SpMapFilter};
+use crate::checks::symmetrize3;
+use crate::frames::change_of_base;
+use crate::{EstimatorError, FeatureId, StateForm};
+
+impl SpMapFilter {
+    /// Adds a frame element at `estimate` (in the base) with zero covariance: at a filter's
+    /// start its base *is* the world, so the world frame sits at the origin.
+    pub(crate) fn add_frame(&mut self, estimate: Pose2) {
+        let n = self.dim();
+        self.grow(3);
+        self.elements.push(Element {
+            kind: FeatureKind::Robot,
+            estimate,
+            offset: n,
+            id: FeatureId(u64::MAX - self.num_frames as u64),
+            label: None,
+            extent: None,
+            role: ElementRole::Frame,
+        });
+        self.num_frames += 1;
+    }
+
+    /// Adds an observation as a new feature of the same kind (paper Eqs. 13-14):
+    /// `x̂_F = x̂_R ⊕ ẑ`, `P_FX = G_R P_RX`, `P_FF = G_R P_RR G_Rᵀ + G_E R G_Eᵀ`.
+    ///
+    /// # Errors
+    /// [`EstimatorError::Geometry`] for a kind that cannot be a feature, `Diverged` for a
+    /// non-finite result.
+    pub fn augment(&mut self, obs: &Observation) -> Result<FeatureId, EstimatorError> {
+        let jac = new_feature_jacobians(&self.robot, &obs.robot_from_feature, obs.kind, obs.kind)?;
+        let (g_r, g_e) = match self.config.state_form {
+            StateForm::Perturbation => (jac.wrt_robot, jac.wrt_observation),
+            StateForm::Additive => super::state_form::additive_new_feature(
+                &self.robot,
+                &obs.robot_from_feature,
+                obs.kind,
+                obs.kind,
+            ),
+        };
+        let (n, d) = (self.dim(), jac.dof);
+        self.grow(d);
+        for c in 0..n {
+            let col = Vector3::new(self.get(0, c), self.get(1, c), self.get(2, c));
+            let new = g_r * col;
+            for r in 0..d {
+                self.set(n + r, c, new[r]);
+            }
+        }
+        let pff = symmetrize3(
+            &(g_r * self.block(0, 3, 0, 3) * g_r.transpose() + g_e * obs.cov * g_e.transpose()),
+        );
+        for r in 0..d {
+            for c in 0..=r {
+                self.set(n + r, n + c, pff[(r, c)]);
+            }
+        }
+        let id = FeatureId(self.next_id);
+        self.next_id += 1;
+        self.elements.push(Element {
+            kind: obs.kind,
+            estimate: jac.world_from_feature,
+            offset: n,
+            id,
+            label: obs.id,
+            extent: obs.extent,
+            role: ElementRole::Feature,
+        });
+        self.check_finite("add", n..n + d)?;
+        Ok(id)
+    }
+
+    /// Removes a map feature: its rows and columns leave the covariance (marginalisation).
+    ///
+    /// # Errors
+    /// [`EstimatorError::UnknownFeature`] if no feature has this id.
+    pub fn remove(&mut self, id: FeatureId) -> Result<(), EstimatorError> {
+        let Some(k) = self.elements.iter().position(|e| e.id == id && e.is_feature()) else {
+            return Err(EstimatorError::UnknownFeature(id));
+        };
+        let el = self.elements.remove(k);
+        let (o, d, n) = (el.offset, el.kind.dof(), self.dim());
+        let keep = |i: usize| if i < o { i } else { i + d };
+        self.touch();
+        let p = Mat::from_fn(n - d, n - d, |i, j| self.get(keep(i), keep(j)));
+        self.p = p;
+        self.upper_stale = false;
+        self.capacity = n - d;
+        for e in &mut self.elements {
+            if e.offset > o {
+                e.offset -= d;
+            }
+        }
+        Ok(())
+    }
+
+    /// The stochastic change of base to the robot (paper Eq. 29, generalised to every
+    /// element): each element becomes `x̂_B'E = ⊖x̂_BR ⊕ x̂_BE` with
+    /// `p'_E = p_E + A_E p_R`, `A_E = −B_E J_{x̂_B'E}` (perturbations), or
+    /// `e'_E = D_E e_E + A_E e_R` with `(A_E, D_E)` the Jacobians of `⊖x_R ⊕ x_E` (additive);
+    /// the robot becomes the origin with zero covariance. `P' = T P Tᵀ`, done as a row pass
+    /// and a column pass (`O(N²)`). Counted in [`base_changes`](Self::base_changes).
+    ///
+    /// # Errors
+    /// [`EstimatorError::Diverged`] for a non-finite result.
+    pub fn change_base_to_robot(&mut self) -> Result<(), EstimatorError> {
+        self.sync_upper();
+        self.touch();
+        let n = self.dim();
+        let robot = self.robot;
+        let additive = self.config.state_form == StateForm::Additive;
+        let mut a = Vec::with_capacity(self.elements.len());
+        for el in &mut self.elements {
+            if additive {
+                let (ax, dx) =
+                    super::state_form::additive_base_change(&robot, &el.estimate, el.kind);
+                el.estimate = robot.between(&el.estimate);
+                a.push((el.offset, el.kind.dof(), ax, Some(dx)));
+            } else {
+                let bc = change_of_base(&robot, &el.estimate, el.kind);
+                el.estimate = bc.new_from_element;
+                a.push((el.offset, el.kind.dof(), bc.wrt_base, None));
+            }
+        }
+        // Rows: P_X· ← D_X P_X· + A_X P_R· (D = I for perturbations; reads the robot rows,
+        // which this pass leaves alone).
+        for &(o, d, ax, dx) in &a {
+            for c in 0..n {
+                let pr = Vector3::new(self.p[(0, c)], self.p[(1, c)], self.p[(2, c)]);
+                let add = ax * pr;
+                if let Some(dx) = dx {
+                    let own = Vector3::from_fn(|r, _| if r < d { self.p[(o + r, c)] } else { 0.0 });
+                    let own = dx * own;
+                    for r in 0..d {
+                        self.p[(o + r, c)] = own[r] + add[r];
+                    }
+                } else {
+                    for r in 0..d {
+                        self.p[(o + r, c)] += add[r];
+                    }
+                }
+            }
+        }
+        // Columns: P_·Y ← P_·Y D_Yᵀ + P_·R A_Yᵀ (reads the robot columns, left alone by this
+        // pass).
+        for &(o, d, ay, dy) in &a {
+            for r in 0..n {
+                let pr = Vector3::new(self.p[(r, 0)], self.p[(r, 1)], self.p[(r, 2)]);
+                let add = ay * pr;
+                if let Some(dy) = dy {
+                    let own = Vector3::from_fn(|c, _| if c < d { self.p[(r, o + c)] } else { 0.0 });
+                    let own = dy * own;
+                    for c in 0..d {
+                        self.p[(r, o + c)] = own[c] + add[c];
+                    }
+                } else {
+                    for c in 0..d {
+                        self.p[(r, o + c)] += add[c];
+                    }
+                }
+            }
+        }
+        for i in 0..n {
+            for k in 0..3 {
+                self.p[(i, k)] = 0.0;
+                self.p[(k, i)] = 0.0;
+            }
+        }
+        self.symmetrize();
+        self.robot = Pose2::IDENTITY;
+        self.base_changes += 1;
+        self.check_finite("change of base", 0..n)
+    }
+}

@@ -1,0 +1,692 @@
+//! The SPMap EKF core that every EKF of the crate is built on, public so that estimators
+//! outside the crate are built on it too: a robot and a list of state elements (map
+//! features, and frames such as the old world frame of the local and robocentric EKFs) in
+//! one base frame, with the full covariance of their perturbations in faer.
+//!
+//! Layout of the state: `[p_R (3) | p_E1 (dof_1) | p_E2 (dof_2) | ...]`, each element at its
+//! [`offset`](Element::offset).
+//!
+//! The core, by job:
+//! - this module: the state, its storage (the lower triangle, below), the prediction, the
+//!   robot and the map composed into the world frame, health;
+//! - [`rows`]: measurements over any number of state elements (a list of
+//!   `(offset, block)` Jacobian blocks per measurement: the robot, a chain of frames, a
+//!   feature), and their innovation covariances;
+//! - `correct`: the batched EKF correction of a [`MeasurementBatch`];
+//! - `extents`: the geometric update of segment extents and re-centring;
+//! - `perfect`: the noise-free update of constraints, rank-revealing (shape constraints, map
+//!   joining);
+//! - `join`: map joining, a local map's filter composed into this one, associated and fused;
+//! - `augment`: new features (Eqs. 13-14), removal, and the change of base (Eq. 29);
+//! - `update`: one scan's update, in phases an estimator can recombine
+//!   ([`SpMapFilter::associate`], [`SpMapFilter::correct_pairs`],
+//!   [`SpMapFilter::complete_update`]);
+//! - `view`: the filter seen by an associator (`CompatibilityModel`);
+//! - `state_form`: what differs between the SPMap perturbation form and the paper's additive
+//!   world-frame form ([`StateForm`]): the Jacobians of prediction,
+//!   measurements, new features and the change of base, and how corrections are applied.
+//!
+//! Where the base frame goes is a [`BasePolicy`]: the world for the global EKF, the robot
+//! before new features for the local EKF of Section 2.3.2, the robot after every prediction
+//! for robocentric mapping (Section 3.3).
+//!
+//! ## The fast core
+//!
+//! - **Lower triangle.** The lower triangle of `P` (diagonal included) is the covariance;
+//!   the upper triangle is a mirror that is valid only while it is not stale. The EKF
+//!   correction touches the lower triangle only; `O(N)` steps (prediction, new features,
+//!   re-centring) write both triangles while the mirror is valid and the lower one only
+//!   once it is stale. Whole-matrix consumers ([`SpMapFilter::covariance`], the health
+//!   check) get an exactly symmetric matrix: `P` itself, or a mirrored copy made on demand
+//!   and cached until the next change; code that works on the full matrix (the change of
+//!   base, shape constraints) calls [`SpMapFilter::sync_upper`] first.
+//! - **One batched update.** All measurements of a step are stacked into one correction:
+//!   `C = P Hᵀ` from the few columns of `P` the Jacobian blocks involve (`H` is never
+//!   formed), `S = H C + N = L Lᵀ` (a small Cholesky), `K = C L⁻ᵀ` in place,
+//!   `p̂ = −K L⁻¹ h`, and the only `O(N²)` operation, `P ← P − K Kᵀ` on the lower triangle,
+//!   by faer's triangular rank-k kernel with `Par::Seq`.
+//! - **No allocation per step.** `C`/`K`, `S`, `y`, `p̂` and the measurement rows live in a
+//!   workspace reused from step to step (grown when the state or the number of pairings
+//!   grows).
+//! - **Amortised augmentation.** The covariance's capacity grows by doubling, so that adding
+//!   a feature writes its new rows and columns (`O(N)`) without copying the matrix, except
+//!   at the `O(log N)` reallocations.
+
+mod augment;
+mod correct;
+mod extents;
+mod join;
+mod perfect;
+pub mod rows;
+mod state_form;
+mod update;
+mod view;
+
+use std::sync::OnceLock;
+
+use faer::{Mat, MatRef};
+use nalgebra::{Matrix3, Vector3};
+use segslam_geometry::{FeatureKind, Gaussian, Observation, Pose2, chi2_quantile};
+use serde::{Deserialize, Serialize};
+
+use crate::checks::{
+    additive_to_perturbation, check_increment, check_initial, check_observation,
+    perturbation_to_additive, symmetrize3,
+};
+use crate::frames::change_of_base;
+use crate::measurement::{MeasurementLinearization, linearize_pairing};
+use crate::{CovarianceHealth, EkfConfig, EstimatorError, FeatureId, MapFeature, StateForm};
+
+pub use join::{Fusion, JoinReport, MAX_JOIN_PASSES};
+pub use perfect::PerfectOutcome;
+pub use rows::{JacobianBlock, MeasurementBatch, MeasurementRef};
+pub use update::Association;
+
+/// What a state element is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ElementRole {
+    /// A map feature: paired with observations, reported by
+    /// [`SpMapFilter::world_features`].
+    Feature,
+    /// A frame of the state (the old world frame of a filter whose base left the world):
+    /// never paired, never reported as a feature.
+    Frame,
+}
+
+/// One element of the state besides the robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Element {
+    /// Its kind (what its perturbation holds: [`FeatureKind::dof`] rows).
+    pub kind: FeatureKind,
+    /// `x̂_BE`: the element's frame in the filter's base frame.
+    pub estimate: Pose2,
+    /// First row of its perturbation in the state.
+    pub offset: usize,
+    /// Its id (frames have ids from the top of the range, never reported).
+    pub id: FeatureId,
+    /// The [`Observation::id`] it was created from, if any.
+    pub label: Option<u64>,
+    /// For segments, the extent `(start, end)` along its frame's x axis (m).
+    pub extent: Option<(f64, f64)>,
+    /// Feature or frame.
+    pub role: ElementRole,
+}
+
+impl Element {
+    /// Whether this element is a map feature.
+    #[must_use]
+    pub fn is_feature(&self) -> bool {
+        self.role == ElementRole::Feature
+    }
+}
+
+/// Where the filter's base frame goes (the one difference between the global EKF, the local
+/// EKF and robocentric mapping).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BasePolicy {
+    /// The base stays the world frame (the standard EKF of Section 2.1).
+    #[default]
+    World,
+    /// The base moves to the robot (Eq. 29) before new features are added, so that they
+    /// start with the covariance of the observation alone (the local EKF of Section 2.3.2).
+    /// The old world frame stays in the state as a [`ElementRole::Frame`].
+    RobotBeforeNewFeatures,
+    /// The base moves to the robot after every prediction, so that every update runs with
+    /// no robot uncertainty (robocentric mapping, Section 3.3). The old world frame stays in
+    /// the state as a [`ElementRole::Frame`].
+    RobotAfterEveryPrediction,
+}
+
+impl BasePolicy {
+    /// Whether the base may leave the world (the filter then keeps the world as a frame).
+    #[must_use]
+    pub fn moves(self) -> bool {
+        self != Self::World
+    }
+}
+
+/// The SPMap EKF state and the operations on it (see the module docs).
+#[derive(Debug, Clone)]
+pub struct SpMapFilter {
+    /// `x̂_BR`: the robot in the base frame.
+    robot: Pose2,
+    elements: Vec<Element>,
+    /// Elements that are frames, not features.
+    num_frames: usize,
+    /// Covariance of the stacked perturbations: its lower triangle; the upper one mirrors it
+    /// unless `upper_stale` (see the module docs). Read it with [`SpMapFilter::get`].
+    p: Mat<f64>,
+    /// Whether the upper triangle of `p` is out of date.
+    upper_stale: bool,
+    /// The full symmetric covariance while the upper triangle is stale, made on demand.
+    full: OnceLock<Mat<f64>>,
+    /// Row and column capacity reserved for `p`.
+    capacity: usize,
+    /// Buffers of the batched update, reused from step to step.
+    workspace: correct::Workspace,
+    /// The measurement rows of the current update, reused from step to step.
+    batch: MeasurementBatch,
+    /// The feature indices of the current update, reused from step to step.
+    feature_buf: Vec<usize>,
+    /// Measurement form, segment gate, re-centring, which observations become features.
+    config: EkfConfig,
+    /// Where the base frame goes.
+    policy: BasePolicy,
+    /// Changes of base so far.
+    base_changes: usize,
+    /// `χ²(d, new_feature_confidence)` for `d = 1, 2, 3`.
+    new_feature_thresholds: Option<[f64; 3]>,
+    next_id: u64,
+}
+
+impl SpMapFilter {
+    /// A filter whose base frame is the world, the robot at `initial` (additive covariance),
+    /// no map; with a moving [`BasePolicy`] the world is also kept as a frame element, at the
+    /// origin with zero covariance.
+    ///
+    /// # Errors
+    /// [`EstimatorError::Config`] for a bad configuration, `NonFinite` or
+    /// `NotPositiveDefinite` for a bad initial pose or covariance.
+    pub fn new(
+        initial: &Gaussian<Pose2>,
+        config: &EkfConfig,
+        policy: BasePolicy,
+    ) -> Result<Self, EstimatorError> {
+        config.validate()?;
+        check_initial(initial)?;
+        let prr = match config.state_form {
+            StateForm::Perturbation => additive_to_perturbation(&initial.mean, &initial.cov),
+            StateForm::Additive => initial.cov,
+        };
+        let new_feature_thresholds = match config.new_feature_confidence {
+            None => None,
+            Some(c) => {
+                let q = |d: f64| {
+                    chi2_quantile(d, c).map_err(|_| EstimatorError::Config {
+                        what: "new_feature_confidence",
+                        value: c.to_string(),
+                        why: "must be in (0, 1)",
+                    })
+                };
+                Some([q(1.0)?, q(2.0)?, q(3.0)?])
+            }
+        };
+        let mut filter = Self {
+            robot: initial.mean,
+            elements: Vec::new(),
+            num_frames: 0,
+            p: Mat::from_fn(3, 3, |i, j| prr[(i, j)]),
+            upper_stale: false,
+            full: OnceLock::new(),
+            capacity: 3,
+            workspace: correct::Workspace::default(),
+            batch: MeasurementBatch::default(),
+            feature_buf: Vec::new(),
+            config: *config,
+            policy,
+            base_changes: 0,
+            new_feature_thresholds,
+            next_id: 0,
+        };
+        if policy.moves() {
+            // At the start the base *is* the world: the world frame sits at the origin with
+            // zero covariance.
+            filter.add_frame(Pose2::IDENTITY);
+        }
+        Ok(filter)
+    }
+
+    /// The configuration.
+    #[must_use]
+    pub fn config(&self) -> &EkfConfig {
+        &self.config
+    }
+
+    /// Where the base frame goes.
+    #[must_use]
+    pub fn policy(&self) -> BasePolicy {
+        self.policy
+    }
+
+    /// How many changes of base were made so far.
+    #[must_use]
+    pub fn base_changes(&self) -> usize {
+        self.base_changes
+    }
+
+    /// The dimension of the state.
+    #[must_use]
+    pub fn dim(&self) -> usize {
+        self.p.nrows()
+    }
+
+    /// `x̂_BR`: the robot's estimate in the base frame.
+    #[must_use]
+    pub fn robot_estimate(&self) -> Pose2 {
+        self.robot
+    }
+
+    /// The elements of the state besides the robot, in state order.
+    #[must_use]
+    pub fn elements(&self) -> &[Element] {
+        &self.elements
+    }
+
+    /// The index of the element with this id, if it is in the state.
+    #[must_use]
+    pub fn element_index(&self, id: FeatureId) -> Option<usize> {
+        self.elements.iter().position(|e| e.id == id)
+    }
+
+    /// The id the next new feature gets.
+    #[must_use]
+    pub fn next_id(&self) -> u64 {
+        self.next_id
+    }
+
+    /// Makes the next new feature's id `next` (and the following ones count up from it): a
+    /// local map's filter started at the global filter's [`next_id`](Self::next_id) keeps
+    /// ids that are unique in both.
+    pub fn set_next_id(&mut self, next: u64) {
+        self.next_id = next;
+    }
+
+    /// The number of map features (elements that are not frames).
+    #[must_use]
+    pub fn num_features(&self) -> usize {
+        self.elements.len() - self.num_frames
+    }
+
+    /// The world frame's estimate in the current base, if the base may leave the world.
+    #[must_use]
+    pub fn world_frame_estimate(&self) -> Option<Pose2> {
+        self.world_frame().map(|e| e.estimate)
+    }
+
+    fn world_frame(&self) -> Option<&Element> {
+        self.elements.iter().find(|e| e.role == ElementRole::Frame)
+    }
+
+    /// `P[i, j]`, read from the lower triangle.
+    #[inline]
+    #[must_use]
+    pub fn get(&self, i: usize, j: usize) -> f64 {
+        if i >= j { self.p[(i, j)] } else { self.p[(j, i)] }
+    }
+
+    /// Sets `P[i, j]` and `P[j, i]`: the lower triangle, and the upper one while it is a
+    /// valid mirror.
+    #[inline]
+    fn set(&mut self, i: usize, j: usize, v: f64) {
+        let (a, b) = if i >= j { (i, j) } else { (j, i) };
+        self.p[(a, b)] = v;
+        if !self.upper_stale {
+            self.p[(b, a)] = v;
+        }
+    }
+
+    /// Forgets the cached full covariance: `p` is about to change.
+    fn touch(&mut self) {
+        self.full.take();
+    }
+
+    /// Grows the state by `d` zero rows and columns, the capacity by doubling (amortised:
+    /// the matrix is copied only when the capacity runs out).
+    fn grow(&mut self, d: usize) {
+        self.touch();
+        let n = self.dim();
+        if n + d > self.capacity {
+            let capacity = (n + d).max(2 * self.capacity).max(32);
+            self.p.reserve(capacity, capacity);
+            self.capacity = capacity;
+        }
+        self.p.resize_with(n + d, n + d, |_, _| 0.0);
+    }
+
+    /// Makes the upper triangle a valid mirror of the lower one again (`O(N²)`, in cache
+    /// blocks), for code that works on the full matrix.
+    pub fn sync_upper(&mut self) {
+        if !self.upper_stale {
+            return;
+        }
+        self.touch();
+        const B: usize = 64;
+        let n = self.dim();
+        for jb in (0..n).step_by(B) {
+            for ib in (jb..n).step_by(B) {
+                for j in jb..(jb + B).min(n) {
+                    for i in ib.max(j + 1)..(ib + B).min(n) {
+                        self.p[(j, i)] = self.p[(i, j)];
+                    }
+                }
+            }
+        }
+        self.upper_stale = false;
+    }
+
+    /// The 3x3 block `P[a.., b..]` (padded with zeros outside `da x db`).
+    #[must_use]
+    pub fn block(&self, a: usize, da: usize, b: usize, db: usize) -> Matrix3<f64> {
+        let mut m = Matrix3::zeros();
+        for i in 0..da {
+            for j in 0..db {
+                m[(i, j)] = self.get(a + i, b + j);
+            }
+        }
+        m
+    }
+
+    /// Checks the estimates and the covariance rows `rows` (the ones a step changed; the
+    /// others were finite before it) for non-finite values.
+    ///
+    /// # Errors
+    /// [`EstimatorError::Diverged`] naming `step`.
+    pub fn check_finite(
+        &self,
+        step: &'static str,
+        rows: std::ops::Range<usize>,
+    ) -> Result<(), EstimatorError> {
+        let n = self.dim();
+        let ok = self.robot.is_finite()
+            && self.elements.iter().all(|e| e.estimate.is_finite())
+            && (0..n).all(|j| rows.clone().all(|i| self.get(i, j).is_finite()));
+        if ok { Ok(()) } else { Err(EstimatorError::Diverged { step }) }
+    }
+
+    /// Exact symmetry of the full matrix: the two triangles averaged (after a full-matrix
+    /// operation), or the lower one mirrored if the upper one is stale.
+    pub fn symmetrize(&mut self) {
+        self.touch();
+        if self.upper_stale {
+            self.sync_upper();
+            return;
+        }
+        let n = self.dim();
+        for j in 0..n {
+            for i in j + 1..n {
+                let v = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
+                self.p[(i, j)] = v;
+                self.p[(j, i)] = v;
+            }
+        }
+    }
+
+    /// The full covariance, mutable, for code that updates the whole matrix (the perfect
+    /// update of shape constraints): the upper triangle is made valid first, and the caller
+    /// must leave the matrix symmetric ([`symmetrize`](Self::symmetrize)).
+    pub(crate) fn full_mut(&mut self) -> faer::MatMut<'_, f64> {
+        self.sync_upper();
+        self.touch();
+        self.p.as_mut()
+    }
+
+    /// `x̂ ← x̂ ⊕ Bᵀ p̂` for the robot and every element, from the stacked correction `dp`.
+    ///
+    /// # Errors
+    /// [`EstimatorError::Geometry`] from the composition (a broken perturbation).
+    pub(crate) fn apply_correction(&mut self, dp: &[f64]) -> Result<(), EstimatorError> {
+        let form = self.config.state_form;
+        self.robot = state_form::apply(form, &self.robot, FeatureKind::Robot, &dp[0..3])?;
+        for el in &mut self.elements {
+            let dof = el.kind.dof();
+            el.estimate =
+                state_form::apply(form, &el.estimate, el.kind, &dp[el.offset..el.offset + dof])?;
+        }
+        Ok(())
+    }
+
+    /// Paper Eqs. 5-6: `x̂_R ← x̂_R ⊕ û`, `P_RR ← J P_RR Jᵀ + Q_d`, `P_RX ← J P_RX`. With
+    /// SPMap perturbations `J = J_û` (the robot perturbation moved to the end of the
+    /// increment) and `Q_d = J2⊕{⊖û, 0} Q J2⊕ᵀ` (the increment's additive noise as a
+    /// perturbation at its end); in the additive form `J = F_x = J1⊕{x̂_R, û}` and
+    /// `Q_d = F_u Q F_uᵀ`, `F_u = J2⊕{x̂_R, û}`. With
+    /// [`BasePolicy::RobotAfterEveryPrediction`] the base then moves to the robot.
+    ///
+    /// # Errors
+    /// A bad increment or covariance (the state is then unchanged), or divergence.
+    pub fn predict(&mut self, u: &Pose2, q: &Matrix3<f64>) -> Result<(), EstimatorError> {
+        check_increment(u, q)?;
+        let (j, qd) = state_form::prediction(self.config.state_form, &self.robot, u, q);
+        self.touch();
+        let n = self.dim();
+        // P_RX ← J P_RX: the robot columns' lower part (contiguous), mirrored while valid.
+        for c in 3..n {
+            let col = Vector3::new(self.p[(c, 0)], self.p[(c, 1)], self.p[(c, 2)]);
+            let new = j * col;
+            for r in 0..3 {
+                self.set(c, r, new[r]);
+            }
+        }
+        let prr = symmetrize3(&(j * self.block(0, 3, 0, 3) * j.transpose() + qd));
+        for r in 0..3 {
+            for c in 0..3 {
+                self.p[(r, c)] = prr[(r, c)];
+            }
+        }
+        self.robot = self.robot.compose(u);
+        // Only the robot rows (and, mirrored, columns) changed.
+        self.check_finite("predict", 0..3)?;
+        if self.policy == BasePolicy::RobotAfterEveryPrediction {
+            self.change_base_to_robot()?;
+        }
+        Ok(())
+    }
+
+    /// Linearises observation `obs` against element `e` with the configured measurement
+    /// form, at the current estimates, with respect to the state's errors (perturbations, or
+    /// additive errors: `H_e = H_p ∂p/∂e`, see the `state_form` module).
+    ///
+    /// # Errors
+    /// [`EstimatorError::Geometry`] when the kinds cannot pair, `Unsupported` at range zero.
+    pub fn linearize(
+        &self,
+        obs: &Observation,
+        e: usize,
+    ) -> Result<MeasurementLinearization, EstimatorError> {
+        let el = &self.elements[e];
+        let mut l =
+            linearize_pairing(self.config.measurement, &self.robot, obs, &el.estimate, el.kind)?;
+        if self.config.state_form == StateForm::Additive {
+            let r = state_form::additive_from_perturbation(FeatureKind::Robot, &self.robot);
+            let f = state_form::additive_from_perturbation(el.kind, &el.estimate);
+            l.wrt_robot *= r.transpose();
+            l.wrt_feature *= f.transpose();
+        }
+        Ok(l)
+    }
+
+    /// The robot's additive `(x, y, θ)` covariance in the base frame.
+    pub(crate) fn robot_additive_covariance(&self) -> Matrix3<f64> {
+        let prr = self.block(0, 3, 0, 3);
+        match self.config.state_form {
+            StateForm::Perturbation => perturbation_to_additive(&self.robot, &prr),
+            StateForm::Additive => prr,
+        }
+    }
+
+    /// An element's (or the robot's, `e = None`) covariance block from the state form's
+    /// errors to its perturbation: the identity for perturbations, `∂p/∂e (·) ∂p/∂eᵀ` for
+    /// additive errors.
+    fn to_perturbation(
+        &self,
+        kind: FeatureKind,
+        estimate: &Pose2,
+        cov: &Matrix3<f64>,
+    ) -> Matrix3<f64> {
+        match self.config.state_form {
+            StateForm::Perturbation => *cov,
+            StateForm::Additive => {
+                let a = state_form::additive_from_perturbation(kind, estimate).transpose();
+                symmetrize3(&(a * cov * a.transpose()))
+            }
+        }
+    }
+
+    /// The robot in the world frame (through the world frame element if the base left the
+    /// world), additive covariance.
+    #[must_use]
+    pub fn world_robot(&self) -> Gaussian<Pose2> {
+        let prr = self.block(0, 3, 0, 3);
+        if self.config.state_form == StateForm::Additive {
+            return self.additive_world(&self.robot, FeatureKind::Robot, 0, &prr);
+        }
+        let (mean, cov) = match self.world_frame() {
+            None => (self.robot, prr),
+            Some(w) => {
+                // x_WR = ⊖x_BW ⊕ x_BR: p_WR = p_R + A d_W, A = −J_{x̂_WR}.
+                let bc = change_of_base(&w.estimate, &self.robot, FeatureKind::Robot);
+                let a = bc.wrt_base;
+                let prw = self.block(0, 3, w.offset, 3);
+                let pww = self.block(w.offset, 3, w.offset, 3);
+                let cov = prr + prw * a.transpose() + a * prw.transpose() + a * pww * a.transpose();
+                (bc.new_from_element, cov)
+            }
+        };
+        Gaussian { mean, cov: perturbation_to_additive(&mean, &symmetrize3(&cov)) }
+    }
+
+    /// The map features in the world frame with marginal perturbation covariances, in state
+    /// order.
+    #[must_use]
+    pub fn world_features(&self) -> Vec<MapFeature> {
+        let world = self.world_frame();
+        self.elements
+            .iter()
+            .filter(|e| e.is_feature())
+            .map(|e| {
+                let d = e.kind.dof();
+                let pff = self.block(e.offset, d, e.offset, d);
+                if self.config.state_form == StateForm::Additive {
+                    let g = self.additive_world(&e.estimate, e.kind, e.offset, &pff);
+                    return MapFeature {
+                        id: e.id,
+                        kind: e.kind,
+                        world_from_feature: g.mean,
+                        cov: self.to_perturbation(e.kind, &g.mean, &g.cov),
+                        extent: e.extent,
+                        label: e.label,
+                    };
+                }
+                let (world_from_feature, cov) = match world {
+                    None => (e.estimate, pff),
+                    Some(w) => {
+                        let bc = change_of_base(&w.estimate, &e.estimate, e.kind);
+                        let a = bc.wrt_base;
+                        let pfw = self.block(e.offset, d, w.offset, 3);
+                        let pww = self.block(w.offset, 3, w.offset, 3);
+                        let cov = pff
+                            + pfw * a.transpose()
+                            + a * pfw.transpose()
+                            + a * pww * a.transpose();
+                        (bc.new_from_element, cov)
+                    }
+                };
+                MapFeature {
+                    id: e.id,
+                    kind: e.kind,
+                    world_from_feature,
+                    cov: symmetrize3(&cov),
+                    extent: e.extent,
+                    label: e.label,
+                }
+            })
+            .collect()
+    }
+
+    /// An element at `estimate` (kind `kind`, first row `offset`, covariance block `pee`) in
+    /// the world frame with its additive covariance (`dof x dof`), through the world frame
+    /// element if the base left the world: `x_WE = ⊖x_BW ⊕ x_BE`.
+    fn additive_world(
+        &self,
+        estimate: &Pose2,
+        kind: FeatureKind,
+        offset: usize,
+        pee: &Matrix3<f64>,
+    ) -> Gaussian<Pose2> {
+        let Some(w) = self.world_frame() else {
+            return Gaussian { mean: *estimate, cov: *pee };
+        };
+        let d = kind.dof();
+        let (a, b) = w.estimate.j_between(estimate);
+        let mut b_e = Matrix3::zeros();
+        for r in 0..3 {
+            for c in 0..d {
+                b_e[(r, c)] = b[(r, c)];
+            }
+        }
+        let pew = self.block(offset, d, w.offset, 3);
+        let pww = self.block(w.offset, 3, w.offset, 3);
+        let full = a * pww * a.transpose()
+            + a * pew.transpose() * b_e.transpose()
+            + b_e * pew * a.transpose()
+            + b_e * pee * b_e.transpose();
+        let mut cov = Matrix3::zeros();
+        for r in 0..d {
+            for c in 0..d {
+                cov[(r, c)] = full[(r, c)];
+            }
+        }
+        Gaussian { mean: w.estimate.between(estimate), cov: symmetrize3(&cov) }
+    }
+
+    /// The health of the full covariance (`O(N³)`).
+    #[must_use]
+    pub fn health(&self) -> CovarianceHealth {
+        CovarianceHealth::of(self.covariance())
+    }
+
+    /// The robot rows of the Kalman gain for pairing `obs` with element `e`,
+    /// `W_R = (P_RR H_Rᵀ + P_RF H_Fᵀ) S⁻¹` (padded `3 x dim`): the quantity whose heading row
+    /// must vanish for a static robot to stay consistent (paper Eq. 20).
+    ///
+    /// # Errors
+    /// A bad observation, an unsupported pairing, or an `S` that is not positive definite.
+    pub fn robot_gain(&self, obs: &Observation, e: usize) -> Result<Matrix3<f64>, EstimatorError> {
+        check_observation(obs)?;
+        let l = self.linearize(obs, e)?;
+        let blocks = self.pairing_blocks(&l, e);
+        let s = self.innovation_covariance(&blocks, &l.noise);
+        let el = &self.elements[e];
+        let c = self.block(0, 3, 0, 3) * l.wrt_robot.transpose()
+            + self.block(0, 3, el.offset, el.kind.dof()) * l.wrt_feature.transpose();
+        let d = l.dim;
+        let sd = nalgebra::DMatrix::from_fn(d, d, |i, j| s[(i, j)]);
+        let chol = sd.cholesky().ok_or_else(|| EstimatorError::NotPositiveDefinite {
+            what: "innovation covariance S",
+            why: "Cholesky failed".into(),
+        })?;
+        // W_Rᵀ = S⁻¹ C_Rᵀ.
+        let ct = nalgebra::DMatrix::from_fn(d, 3, |i, j| c[(j, i)]);
+        let wt = chol.solve(&ct);
+        let mut w = Matrix3::zeros();
+        for i in 0..3 {
+            for j in 0..d {
+                w[(i, j)] = wt[(j, i)];
+            }
+        }
+        Ok(w)
+    }
+
+    /// The robot's perturbation covariance (robot frame): the block `P_RR` (in the additive
+    /// form, rotated into the robot's frame).
+    #[must_use]
+    pub fn robot_perturbation_covariance(&self) -> Matrix3<f64> {
+        let prr = Matrix3::from_fn(|i, j| self.get(i, j));
+        self.to_perturbation(FeatureKind::Robot, &self.robot, &prr)
+    }
+
+    /// The full, exactly symmetric covariance (for inspection and tests): `P` itself while
+    /// its upper triangle is valid, otherwise a mirrored copy made once and kept until the
+    /// state changes.
+    #[must_use]
+    pub fn covariance(&self) -> MatRef<'_, f64> {
+        if !self.upper_stale {
+            return self.p.as_ref();
+        }
+        self.full
+            .get_or_init(|| Mat::from_fn(self.dim(), self.dim(), |i, j| self.get(i, j)))
+            .as_ref()
+    }
+}

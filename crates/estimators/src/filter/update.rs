@@ -1,0 +1,266 @@
+//! One scan's update, in phases that an estimator can recombine:
+//!
+//! 1. [`SpMapFilter::associate`]: the observations checked (and the segments' model noise
+//!    added), the associator run on the filter's view of them, the hypothesis checked;
+//! 2. [`SpMapFilter::correct_pairs`]: the EKF correction with any subset of the pairings
+//!    (all at once: the standard batched update; one at a time: a sequential update that
+//!    re-linearises at the estimate each correction leaves);
+//! 3. [`SpMapFilter::complete_update`]: the geometric update of the paired segments'
+//!    extents, re-centring, the unpaired observations classified (too short, a duplicate of
+//!    a mapped feature, or new), the base moved to the robot if the [`BasePolicy`] says so,
+//!    and the new features added.
+//!
+//! [`SpMapFilter::update`] is the three in a row.
+
+use std::borrow::Cow;
+
+use segslam_association::joint::individual_distance;
+use segslam_association::{Associator, CompatibilityModel, Hypothesis};
+use segslam_geometry::{FeatureKind, Observation};
+
+use super::view::{View, check_hypothesis};
+use super::{BasePolicy, SpMapFilter};
+use crate::checks::check_observation;
+use crate::{EstimatorError, UpdateReport};
+
+/// The observations of one scan associated with the map ([`SpMapFilter::associate`]):
+/// what the later phases of the update work on.
+#[derive(Debug, Clone)]
+pub struct Association<'o> {
+    observations: Cow<'o, [Observation]>,
+    hypothesis: Hypothesis,
+    /// The element index of each feature the associator saw (`0..m`).
+    features: Vec<usize>,
+}
+
+impl Association<'_> {
+    /// The observations as the filter uses them (checked, with the segments' model noise
+    /// added).
+    #[must_use]
+    pub fn observations(&self) -> &[Observation] {
+        &self.observations
+    }
+
+    /// The associator's hypothesis, over the observations and the map features in order.
+    #[must_use]
+    pub fn hypothesis(&self) -> &Hypothesis {
+        &self.hypothesis
+    }
+
+    /// The pairings as `(observation index, element index)`.
+    pub fn pairs(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        self.hypothesis.pairs().map(|p| (p.observation, self.features[p.feature]))
+    }
+
+    /// The number of pairings.
+    #[must_use]
+    pub fn num_paired(&self) -> usize {
+        self.hypothesis.num_paired()
+    }
+}
+
+impl SpMapFilter {
+    /// The whole update of one scan: association through `associator`, one stacked EKF
+    /// correction, the geometric update of segment extents (and re-centring), then new
+    /// features (after a change of base to the robot under
+    /// [`BasePolicy::RobotBeforeNewFeatures`]).
+    ///
+    /// # Errors
+    /// Bad observations, an associator's error or invalid hypothesis, an innovation
+    /// covariance that is not positive definite, numerical breakdown.
+    pub fn update(
+        &mut self,
+        observations: &[Observation],
+        associator: &dyn Associator,
+    ) -> Result<UpdateReport, EstimatorError> {
+        let association = self.associate(observations, associator)?;
+        let (nis, dof) = self.correct_pairs(&association, association.pairs())?;
+        self.complete_update(association, nis, dof)
+    }
+
+    /// Phase 1 of [`update`](Self::update): checks the observations, adds the segments'
+    /// model noise ([`EkfConfig::segment_model_noise`](crate::EkfConfig::segment_model_noise)),
+    /// and associates them with the map features through `associator`. The state is not
+    /// changed.
+    ///
+    /// # Errors
+    /// A bad observation, the associator's error, or a hypothesis that does not fit.
+    pub fn associate<'o>(
+        &mut self,
+        observations: &'o [Observation],
+        associator: &dyn Associator,
+    ) -> Result<Association<'o>, EstimatorError> {
+        for obs in observations {
+            check_observation(obs)?;
+            super::state_form::check_kind(self.config.state_form, obs.kind)?;
+        }
+        let [sy, st] = self.config.segment_model_noise;
+        let observations: Cow<'o, [Observation]> = if sy > 0.0 || st > 0.0 {
+            Cow::Owned(
+                observations
+                    .iter()
+                    .map(|o| {
+                        let mut o = *o;
+                        if o.kind == FeatureKind::Segment {
+                            o.cov[(0, 0)] += sy * sy;
+                            o.cov[(1, 1)] += st * st;
+                        }
+                        o
+                    })
+                    .collect(),
+            )
+        } else {
+            Cow::Borrowed(observations)
+        };
+        let mut features = std::mem::take(&mut self.feature_buf);
+        features.clear();
+        features.extend((0..self.elements.len()).filter(|&i| self.elements[i].is_feature()));
+        let view = View {
+            filter: self,
+            observations: &observations,
+            features: &features,
+            robot_cov: self.robot_additive_covariance(),
+        };
+        let hypothesis = associator
+            .associate(&view)
+            .map_err(EstimatorError::from)
+            .and_then(|h| check_hypothesis(&h, observations.len(), features.len()).map(|()| h));
+        match hypothesis {
+            Ok(hypothesis) => Ok(Association { observations, hypothesis, features }),
+            Err(e) => {
+                self.feature_buf = features;
+                Err(e)
+            }
+        }
+    }
+
+    /// Phase 2 of [`update`](Self::update): the EKF correction with the `pairs`
+    /// (`(observation index, element index)`, e.g. [`Association::pairs`] or a subset),
+    /// each linearised at the current estimate, stacked into one update
+    /// ([`correct`](Self::correct)). Returns `(hᵀ S⁻¹ h, dim h)`.
+    ///
+    /// # Errors
+    /// An unsupported pairing, an `S` that is not positive definite (the state is then
+    /// unchanged), or numerical breakdown.
+    pub fn correct_pairs(
+        &mut self,
+        association: &Association<'_>,
+        pairs: impl IntoIterator<Item = (usize, usize)>,
+    ) -> Result<(f64, usize), EstimatorError> {
+        let mut batch = std::mem::take(&mut self.batch);
+        batch.clear();
+        let out = self
+            .fill_batch(&mut batch, association.observations(), pairs)
+            .and_then(|()| self.correct(&batch));
+        self.batch = batch;
+        out
+    }
+
+    /// Linearises every pairing of `pairs` at the current estimate into `batch`.
+    fn fill_batch(
+        &self,
+        batch: &mut super::MeasurementBatch,
+        observations: &[Observation],
+        pairs: impl IntoIterator<Item = (usize, usize)>,
+    ) -> Result<(), EstimatorError> {
+        for (i, e) in pairs {
+            let l = self.linearize(&observations[i], e)?;
+            batch.push_pairing(&l, &self.pairing_blocks(&l, e));
+        }
+        Ok(())
+    }
+
+    /// Phase 3 of [`update`](Self::update), after the corrections: the geometric update of
+    /// every paired segment's extent and re-centring; the unpaired observations too short to
+    /// map ([`EkfConfig::min_new_segment_length`](crate::EkfConfig::min_new_segment_length))
+    /// or compatible with a mapped feature after the correction (the duplicate guard,
+    /// [`EkfConfig::new_feature_confidence`](crate::EkfConfig::new_feature_confidence), only
+    /// when something paired) are ignored, the others become features, after a change of base
+    /// under [`BasePolicy::RobotBeforeNewFeatures`]. `nis` and `nis_dof` are what the
+    /// corrections returned, for the report.
+    ///
+    /// # Errors
+    /// A failed re-centring or augmentation (numerical breakdown).
+    pub fn complete_update(
+        &mut self,
+        association: Association<'_>,
+        nis: f64,
+        nis_dof: usize,
+    ) -> Result<UpdateReport, EstimatorError> {
+        let Association { observations, hypothesis: hyp, features } = association;
+        let out = self.complete_with(&observations, &hyp, &features, nis, nis_dof);
+        self.feature_buf = features;
+        out
+    }
+
+    fn complete_with(
+        &mut self,
+        observations: &[Observation],
+        hyp: &Hypothesis,
+        features: &[usize],
+        nis: f64,
+        nis_dof: usize,
+    ) -> Result<UpdateReport, EstimatorError> {
+        let mut report = UpdateReport { nis, nis_dof, ..UpdateReport::default() };
+        let mut grown = Vec::new();
+        for pair in hyp.pairs() {
+            let e = features[pair.feature];
+            if self.extend(e, &observations[pair.observation]) {
+                grown.push(e);
+            }
+            report.paired.push((pair.observation, self.elements[e].id));
+        }
+        if let Some(threshold) = self.config.recenter_distance {
+            grown.sort_unstable();
+            grown.dedup();
+            for e in grown {
+                self.recenter(e, threshold)?;
+            }
+        }
+        let (mut to_add, mut ignored) = (Vec::new(), Vec::new());
+        for i in hyp.unpaired() {
+            let obs = &observations[i];
+            let short = obs.kind == FeatureKind::Segment
+                && obs
+                    .extent
+                    .is_some_and(|(a, b)| (b - a).abs() < self.config.min_new_segment_length);
+            if short { ignored.push(i) } else { to_add.push(i) }
+        }
+        if let (Some(t), false, true) =
+            (self.new_feature_thresholds, to_add.is_empty(), hyp.num_paired() > 0)
+        {
+            // The duplicate guard, against the corrected state; only when something paired:
+            // a scan of which nothing pairs (a large odometry error, all innovations off
+            // together) adds its observations as the paper does, rather than leaving the
+            // robot blind for as long as its error stays between the two confidences.
+            let view = View {
+                filter: self,
+                observations,
+                features,
+                robot_cov: self.robot_additive_covariance(),
+            };
+            let near = |i: usize| {
+                (0..features.len()).any(|j| {
+                    view.geometric_gate(i, j)
+                        && view.innovation(i, j).is_some_and(|inn| {
+                            individual_distance(&inn)
+                                .is_some_and(|d2| d2 < t[inn.dim.clamp(1, 3) - 1])
+                        })
+                })
+            };
+            let (dup, new): (Vec<usize>, Vec<usize>) = to_add.iter().partition(|&&i| near(i));
+            ignored.extend(dup);
+            ignored.sort_unstable();
+            to_add = new;
+        }
+        if self.policy == BasePolicy::RobotBeforeNewFeatures && !to_add.is_empty() {
+            self.change_base_to_robot()?;
+            report.base_changed = true;
+        }
+        for i in to_add {
+            report.added.push((i, self.augment(&observations[i])?));
+        }
+        report.ignored = ignored;
+        Ok(report)
+    }
+}

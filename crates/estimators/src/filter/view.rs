@@ -1,0 +1,148 @@
+//! The filter seen by an associator: a [`CompatibilityModel`] over the observations of one
+//! scan and the map features.
+
+use nalgebra::{Matrix3, Vector3};
+use segslam_association::{CompatibilityModel, Hypothesis, Innovation, Pairing};
+use segslam_geometry::{FeatureKind, Observation, Segment};
+
+use super::SpMapFilter;
+use crate::EstimatorError;
+use crate::measurement::MeasurementLinearization;
+
+/// Width of the point distance gate in bounding standard deviations (see
+/// [`View::geometric_gate`]).
+const POINT_GATE_SIGMAS: f64 = 10.0;
+
+/// Checks that a hypothesis fits `n` observations and `m` features.
+pub(super) fn check_hypothesis(hyp: &Hypothesis, n: usize, m: usize) -> Result<(), EstimatorError> {
+    if hyp.pairings.len() != n {
+        return Err(EstimatorError::BadHypothesis(format!(
+            "{} entries for {n} observations",
+            hyp.pairings.len()
+        )));
+    }
+    if let Some(p) = hyp.pairs().find(|p| p.feature >= m) {
+        return Err(EstimatorError::BadHypothesis(format!(
+            "observation {} paired with feature {} of {m}",
+            p.observation, p.feature
+        )));
+    }
+    Ok(())
+}
+
+/// The filter seen by an associator: observations `0..n`, features `0..m` (the feature
+/// elements, in order).
+pub(super) struct View<'a> {
+    pub(super) filter: &'a SpMapFilter,
+    pub(super) observations: &'a [Observation],
+    pub(super) features: &'a [usize],
+    /// The robot's additive `(x, y, θ)` covariance in the base frame, for the gate's margin.
+    pub(super) robot_cov: Matrix3<f64>,
+}
+
+impl View<'_> {
+    fn lin(&self, i: usize, j: usize) -> Option<(usize, MeasurementLinearization)> {
+        let e = *self.features.get(j)?;
+        let obs = self.observations.get(i)?;
+        self.filter.linearize(obs, e).ok().map(|l| (e, l))
+    }
+}
+
+impl CompatibilityModel for View<'_> {
+    fn num_observations(&self) -> usize {
+        self.observations.len()
+    }
+
+    fn num_features(&self) -> usize {
+        self.features.len()
+    }
+
+    fn innovation(&self, observation: usize, feature: usize) -> Option<Innovation> {
+        let (e, l) = self.lin(observation, feature)?;
+        let blocks = self.filter.pairing_blocks(&l, e);
+        Some(Innovation {
+            dim: l.dim,
+            h: l.h,
+            s: self.filter.innovation_covariance(&blocks, &l.noise),
+        })
+    }
+
+    fn cross_covariance(&self, a: Pairing, b: Pairing) -> Matrix3<f64> {
+        match (self.lin(a.observation, a.feature), self.lin(b.observation, b.feature)) {
+            (Some((ea, la)), Some((eb, lb))) => self.filter.cross_covariance(
+                &self.filter.pairing_blocks(&la, ea),
+                &self.filter.pairing_blocks(&lb, eb),
+            ),
+            _ => Matrix3::zeros(),
+        }
+    }
+
+    /// Segments: the observed segment, placed in the map by the robot's estimate, overlaps
+    /// the map segment's extent within `segment_overlap_margin + segment_overlap_sigmas · σ`,
+    /// `σ` the standard deviation along the map segment of the observed segment's farther
+    /// endpoint due to the robot's uncertainty (`J Σ_R Jᵀ`, `J = [uᵀ, u·(q − t_R)^⊥]`).
+    ///
+    /// Points: a conservative distance gate, so that a large map costs little to gate: the
+    /// observed point placed by the robot's estimate is within `POINT_GATE_SIGMAS` of the map
+    /// point, `σ = √tr Σ_R,xy + r √Σ_R,θθ + √tr P_F + √tr R` (`r` the observed range) bounding
+    /// the standard deviation of their distance in every direction, whatever the
+    /// correlations. A pairing it closes has a squared Mahalanobis distance above
+    /// `POINT_GATE_SIGMAS²` (100), beyond any chi-square gate in use.
+    /// Other kinds: always open.
+    fn geometric_gate(&self, observation: usize, feature: usize) -> bool {
+        let (Some(obs), Some(&e)) =
+            (self.observations.get(observation), self.features.get(feature))
+        else {
+            return false;
+        };
+        let el = &self.filter.elements[e];
+        if obs.kind == FeatureKind::Point
+            && matches!(el.kind, FeatureKind::Point | FeatureKind::OrientedPoint)
+        {
+            let z = obs.robot_from_feature.translation();
+            let seen = self.filter.robot.transform_point(&z);
+            let d = (seen - el.estimate.translation()).norm();
+            let c = &self.robot_cov;
+            let o = el.offset;
+            let sigma = (c[(0, 0)] + c[(1, 1)]).max(0.0).sqrt()
+                + z.norm() * c[(2, 2)].max(0.0).sqrt()
+                + (self.filter.get(o, o) + self.filter.get(o + 1, o + 1)).max(0.0).sqrt()
+                + (obs.cov[(0, 0)] + obs.cov[(1, 1)]).max(0.0).sqrt();
+            // NaN (a broken covariance) leaves the gate open: the statistical test decides.
+            let far = d > POINT_GATE_SIGMAS * sigma;
+            return !far;
+        }
+        let (Some(seen), Some((a, b))) = (obs.segment_geometry(), el.extent) else {
+            return true;
+        };
+        let Ok(map) = Segment::new(el.estimate, a, b) else {
+            return true;
+        };
+        let robot = &self.filter.robot;
+        let seen = seen.in_frame(robot);
+        let config = &self.filter.config;
+        let mut margin = config.segment_overlap_margin;
+        if config.segment_overlap_sigmas > 0.0 {
+            let u = map.direction();
+            let t = robot.translation();
+            let var = seen
+                .endpoints()
+                .iter()
+                .map(|q| {
+                    let lever = q - t;
+                    let j = Vector3::new(u.x, u.y, u.x * -lever.y + u.y * lever.x);
+                    (j.transpose() * self.robot_cov * j)[(0, 0)]
+                })
+                .fold(0.0f64, f64::max);
+            if var.is_finite() {
+                margin += config.segment_overlap_sigmas * var.max(0.0).sqrt();
+            }
+        }
+        map.overlaps(&seen, margin)
+    }
+
+    fn known_feature(&self, observation: usize) -> Option<usize> {
+        let label = self.observations.get(observation)?.id?;
+        self.features.iter().position(|&e| self.filter.elements[e].label == Some(label))
+    }
+}

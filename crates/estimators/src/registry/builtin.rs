@@ -1,0 +1,95 @@
+//! The estimators of this crate, registered.
+
+use super::{BuildContext, Capabilities, NoParams, Params, Registration};
+use crate::{
+    DeadReckoning, EkfConfig, GlobalEkf, LocalEkf, LocalMaps, LocalMapsConfig, Robocentric,
+    ShapeEkf, ShapeEkfConfig,
+};
+
+/// Every estimator of this crate, registered: **the one place a new built-in estimator is
+/// added** (one entry: name, description, capabilities, parameters, builder).
+#[must_use]
+pub fn builtin_registrations() -> Vec<Registration> {
+    vec![
+        Registration::new(
+            "odometry",
+            "dead reckoning: odometry only, the baseline",
+            Capabilities { joint_covariance: true, ..Capabilities::NONE },
+            Params::new(NoParams {}),
+            |_: &NoParams, ctx: &BuildContext<'_>| {
+                Ok(Box::new(DeadReckoning::new(ctx.initial)?.named(ctx.name)))
+            },
+        ),
+        Registration::new(
+            "ekf",
+            "the standard SPMap EKF-SLAM (Section 2.1, Eqs. 5-14)",
+            Capabilities::SPMAP_EKF,
+            Params::new(EkfConfig::robust())
+                .variant("paper", EkfConfig::paper())
+                .variant("explicit", EkfConfig::explicit())
+                .variant("range-bearing", EkfConfig::range_bearing_known())
+                .variant("reset", EkfConfig { reset: true, ..EkfConfig::paper() })
+                .variant_with("additive", EkfConfig::additive(), Capabilities::ADDITIVE_EKF),
+            |c: &EkfConfig, ctx: &BuildContext<'_>| {
+                Ok(Box::new(GlobalEkf::new(*c, ctx.initial)?.named(ctx.name)))
+            },
+        ),
+        Registration::new(
+            "ekf-shape",
+            "the standard EKF with shape constraints: parallel, orthogonal, colinear walls \
+             as perfect measurements (Section 3.1)",
+            Capabilities::SPMAP_EKF.with_shape_constraints(),
+            Params::new(ShapeEkfConfig::robust()).variant("paper", ShapeEkfConfig::paper()),
+            |c: &ShapeEkfConfig, ctx: &BuildContext<'_>| {
+                Ok(Box::new(ShapeEkf::new(*c, ctx.initial)?.named(ctx.name)))
+            },
+        ),
+        Registration::new(
+            "local-ekf",
+            "the reference local EKF: the base moved to the robot before new features \
+             (Section 2.3.2, Eq. 29)",
+            Capabilities::SPMAP_EKF,
+            Params::new(EkfConfig::robust())
+                .variant("paper", EkfConfig::paper())
+                .variant("explicit", EkfConfig::explicit())
+                .variant_with("additive", EkfConfig::additive(), Capabilities::ADDITIVE_EKF),
+            |c: &EkfConfig, ctx: &BuildContext<'_>| {
+                Ok(Box::new(LocalEkf::new(*c, ctx.initial)?.named(ctx.name)))
+            },
+        ),
+        Registration::new(
+            "robocentric",
+            "single-map robocentric mapping: the base moved to the robot at every \
+             prediction (Section 3.3)",
+            Capabilities::SPMAP_EKF,
+            Params::new(EkfConfig::robust())
+                .variant("paper", EkfConfig::paper())
+                .variant("range-bearing", EkfConfig::range_bearing_known())
+                .variant_with("additive", EkfConfig::additive(), Capabilities::ADDITIVE_EKF),
+            |c: &EkfConfig, ctx: &BuildContext<'_>| {
+                Ok(Box::new(Robocentric::new(*c, ctx.initial)?.named(ctx.name)))
+            },
+        ),
+        Registration::new(
+            "local-maps",
+            "local map joining: small local EKF maps joined into the global map through the \
+             run's association and a fusion of the pairs (Section 3.2); local parallelism as \
+             an option",
+            Capabilities::SPMAP_EKF.with_deferred_work(),
+            Params::new(LocalMapsConfig::robust())
+                .variant_with(
+                    "parallel",
+                    LocalMapsConfig::parallel(),
+                    Capabilities::SPMAP_EKF.with_shape_constraints().with_deferred_work(),
+                )
+                .variant_with(
+                    "paper",
+                    LocalMapsConfig { ekf: EkfConfig::paper(), ..LocalMapsConfig::parallel() },
+                    Capabilities::SPMAP_EKF.with_shape_constraints().with_deferred_work(),
+                ),
+            |c: &LocalMapsConfig, ctx: &BuildContext<'_>| {
+                Ok(Box::new(LocalMaps::new(*c, ctx.initial)?.named(ctx.name)))
+            },
+        ),
+    ]
+}
