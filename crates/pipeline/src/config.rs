@@ -1,7 +1,7 @@
 //! The configuration of a run ([`RunConfig`], serde, TOML) and its presets.
 
 use segslam_association::{AssociatorConfig, JcbbConfig};
-use segslam_estimators::EkfConfig;
+use segslam_estimators::{EkfConfig, Registry};
 use segslam_extraction::ExtractionConfig;
 use segslam_geometry::OdometryNoise;
 use serde::{Deserialize, Serialize};
@@ -113,7 +113,8 @@ pub struct RunConfig {
     pub update: UpdatePolicy,
     /// Data association.
     pub association: AssociatorConfig,
-    /// The estimator (see [`crate::select`]).
+    /// The estimator, by registered name with its parameters (resolved against a
+    /// [`Registry`]).
     pub estimator: EstimatorConfig,
 }
 
@@ -178,7 +179,9 @@ impl RunConfig {
             },
             update: UpdatePolicy { min_distance: 0.05, min_rotation: 2f64.to_radians() },
             association: AssociatorConfig::Jcbb(jcbb),
-            estimator: EstimatorConfig::Ekf(Self::real_ekf()),
+            // A valid EkfConfig always serialises; the fallback (the defaults) is unreachable.
+            estimator: EstimatorConfig::new("ekf", &Self::real_ekf())
+                .unwrap_or_else(|_| EstimatorConfig::named("ekf")),
         }
     }
 
@@ -190,6 +193,38 @@ impl RunConfig {
             min_new_segment_length: 1.0,
             new_feature_confidence: Some(0.9999),
             ..EkfConfig::robust()
+        }
+    }
+
+    /// For rb-logs of range-bearing point landmarks ([`crate::Source::rblog`]): the odometry
+    /// noise of the log (`odometry_sd`, its `NOISE` line: an additive `diag(σ²)` per step),
+    /// every step updates, the standard EKF with the range-bearing measurement
+    /// ([`EkfConfig::range_bearing_known`] with known correspondences, where every unpaired
+    /// observation is a new landmark; [`EkfConfig::range_bearing`], with the duplicate
+    /// guard, with any other association), known correspondences or `association`.
+    #[must_use]
+    pub fn range_bearing(odometry_sd: [f64; 3], association: AssociatorConfig) -> Self {
+        let known = association == AssociatorConfig::Known;
+        let ekf = if known { EkfConfig::range_bearing_known() } else { EkfConfig::range_bearing() };
+        Self {
+            preset: "range-bearing".into(),
+            initial_std: [0.0; 3],
+            extraction: ExtractionSettings::default(),
+            odometry: OdometryModel {
+                noise: OdometryNoise {
+                    distance_fraction: 0.0,
+                    lateral_fraction: 0.0,
+                    heading_per_meter: 0.0,
+                    heading_fraction: 0.0,
+                    floor: odometry_sd.map(|s| s * s),
+                },
+                carmen: CarmenOdometry::Auto,
+            },
+            update: UpdatePolicy::every_scan(),
+            association,
+            // A valid EkfConfig always serialises; the fallback (the defaults) is unreachable.
+            estimator: EstimatorConfig::new("ekf", &ekf)
+                .unwrap_or_else(|_| EstimatorConfig::named("ekf")),
         }
     }
 
@@ -209,11 +244,20 @@ impl RunConfig {
         }
     }
 
-    /// Checks every part (the associator and the extraction are built, then dropped).
+    /// Checks every part (the associator and the extraction are built, then dropped), the
+    /// estimator against the built-in ones ([`Registry::builtin`]).
     ///
     /// # Errors
     /// [`PipelineError::Config`] naming the bad field, or the component's own error.
     pub fn validate(&self) -> Result<(), PipelineError> {
+        self.validate_with(&Registry::builtin())
+    }
+
+    /// Checks every part, the estimator against `registry`.
+    ///
+    /// # Errors
+    /// As [`validate`](Self::validate).
+    pub fn validate_with(&self, registry: &Registry) -> Result<(), PipelineError> {
         for (i, s) in self.initial_std.iter().enumerate() {
             if !(s.is_finite() && *s >= 0.0) {
                 return Err(PipelineError::Config {
@@ -244,18 +288,28 @@ impl RunConfig {
             }
         }
         self.association.build()?;
-        Ok(self.estimator.validate()?)
+        Ok(registry.validate(&self.estimator)?)
     }
 
-    /// Reads a configuration from TOML and validates it.
+    /// Reads a configuration from TOML and validates it, the estimator's missing parameters
+    /// filled with its defaults (built-in estimators, [`Registry::builtin`]).
     ///
     /// # Errors
     /// [`PipelineError::ConfigParse`] with the parser's message (line, field); the errors of
     /// [`validate`](Self::validate).
     pub fn from_toml(text: &str) -> Result<Self, PipelineError> {
-        let config: Self =
+        Self::from_toml_with(text, &Registry::builtin())
+    }
+
+    /// [`from_toml`](Self::from_toml) with the estimators of `registry`.
+    ///
+    /// # Errors
+    /// As [`from_toml`](Self::from_toml).
+    pub fn from_toml_with(text: &str, registry: &Registry) -> Result<Self, PipelineError> {
+        let mut config: Self =
             toml::from_str(text).map_err(|e| PipelineError::ConfigParse(e.to_string()))?;
-        config.validate()?;
+        config.estimator = registry.normalize(&config.estimator)?;
+        config.validate_with(registry)?;
         Ok(config)
     }
 
@@ -292,7 +346,7 @@ mod tests {
         let mut with_extraction = RunConfig::real();
         with_extraction.extraction.config = Some(ExtractionConfig::for_180_beams());
         with_extraction.association = AssociatorConfig::Nn(NnConfig::paper());
-        with_extraction.estimator = EstimatorConfig::Odometry;
+        with_extraction.estimator = EstimatorConfig::from_name("odometry").expect("built-in");
         let text = with_extraction.to_toml().expect("writes");
         assert_eq!(RunConfig::from_toml(&text).expect("reads"), with_extraction);
         assert!(RunConfig::preset("indoor").is_err());

@@ -26,9 +26,10 @@
 //!   for every real dataset).
 //! - [`RunSummary`]: counts, timings (percentiles of the step times), real-time factor,
 //!   relations metric against the dead-reckoning floor, ATE and NEES against a reference,
-//!   pairings against the true walls, [`covariance_health`].
-//! - [`select`]: the estimator by name ([`EstimatorConfig`], [`build_estimator`]), the one
-//!   seam to the estimators crate.
+//!   pairings against the true walls, the [`CovarianceHealth`] of the estimator at the end.
+//! - The estimator by name: a [`Registry`] ([`Registry::builtin`] by default, or one a
+//!   downstream crate extended with its own estimators, [`Slam::with_registry`]) resolves
+//!   the run configuration's [`EstimatorConfig`].
 //!
 //! ```
 //! use segslam_pipeline::{RunConfig, RunOptions, RunSummary, Slam, Source};
@@ -53,18 +54,15 @@
 
 mod config;
 mod error;
-pub mod health;
 pub mod odometry;
-pub mod select;
 mod slam;
 pub mod source;
 pub mod summary;
 
 pub use config::{ExtractionSettings, OdometryModel, RunConfig, UpdatePolicy};
 pub use error::PipelineError;
-pub use health::{CovarianceHealth, covariance_health};
 pub use odometry::{Increment, OdometryIntegrator, OdometryStats, ScanStep};
-pub use select::{EstimatorConfig, build_estimator};
+pub use segslam_estimators::{CovarianceHealth, EstimatorConfig, Registry};
 pub use slam::{RunOptions, RunResult, Slam, StepHook, StepRecord, StepView, StopReason};
 pub use source::{
     CarmenOdometry, OdometryOrigin, ReferenceKind, Source, SourceEvent, SourceInfo, SourceScan,

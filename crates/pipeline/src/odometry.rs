@@ -270,12 +270,10 @@ mod tests {
     use segslam_geometry::LaserScan;
 
     fn scan(t: f64) -> SourceScan {
-        SourceScan {
-            scan: LaserScan::uniform(t, 0.0, 0.1, vec![1.0; 3], 0.1, 10.0, Pose2::IDENTITY)
+        SourceScan::laser(
+            LaserScan::uniform(t, 0.0, 0.1, vec![1.0; 3], 0.1, 10.0, Pose2::IDENTITY)
                 .expect("valid"),
-            reference: None,
-            beam_labels: None,
-        }
+        )
     }
 
     fn odom(t: f64, x: f64, y: f64, th: f64) -> Odometry {

@@ -19,16 +19,17 @@ use std::time::Instant;
 
 use nalgebra::{Matrix3, Vector2};
 use segslam_association::Associator;
-use segslam_estimators::{Estimator, FeatureId, MapFeature, UpdateReport};
+use segslam_estimators::{
+    CovarianceHealth, Estimator, FeatureId, MapFeature, Registry, UpdateReport,
+};
 use segslam_eval::nees::pose_nees;
 use segslam_extraction::{BeamLabel, Extraction, ExtractionConfig, Extractor};
 use segslam_geometry::{Gaussian, Observation, Pose2};
 use serde::{Deserialize, Serialize};
 
-use crate::health::{CovarianceHealth, covariance_health};
 use crate::odometry::{OdometryIntegrator, OdometryStats, ScanStep};
 use crate::source::{Source, SourceEvent, SourceInfo, SourceScan};
-use crate::{PipelineError, RunConfig, build_estimator};
+use crate::{PipelineError, RunConfig};
 
 /// What happened at one scan.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -39,7 +40,8 @@ pub struct StepRecord {
     pub timestamp: f64,
     /// Whether the scan updated the map (see [`crate::UpdatePolicy`]).
     pub updated: bool,
-    /// Segments extracted (0 without an update).
+    /// Observations: segments extracted, or the source's ready-made observations (0 without
+    /// an update).
     pub observations: usize,
     /// Observations paired with map features.
     pub paired: usize,
@@ -66,14 +68,23 @@ pub struct StepRecord {
     /// NEES of the robot pose against the reference (paper Eq. 30; 3 dof), when both the
     /// reference and a positive definite covariance exist.
     pub nees: Option<f64>,
-    /// Observations with a true wall label (simulated sources).
+    /// Observations with a true label (a wall line, a landmark id: simulated sources).
     pub labelled: usize,
-    /// Pairings of a labelled observation with a feature created from another wall line.
+    /// Pairings of a labelled observation with a feature created from an observation of
+    /// another wall line or landmark.
     pub mismatched: usize,
     /// Labelled observations added as new features although a feature of their wall line
     /// already covered at least 0.2 m of the same part of the wall (placed with the
     /// reference pose): a missed pairing, e.g. a loop not closed.
     pub missed: usize,
+    /// Features fused into another by this step (map joining, [`UpdateReport::fused`]).
+    #[serde(default)]
+    pub fused: usize,
+    /// Of the features counted in [`missed`](Self::missed) when they were added, those this
+    /// step fused into a feature of their own wall line: the pairing was made late, at
+    /// joining, not missed.
+    #[serde(default)]
+    pub recovered: usize,
     /// Time of the prediction (ms).
     pub predict_ms: f64,
     /// Time of the extraction (ms).
@@ -156,7 +167,7 @@ pub struct RunResult {
     pub features: Vec<MapFeature>,
     /// The estimator's state dimension at the end.
     pub state_dim: usize,
-    /// Covariance health at the end (see [`crate::health`]).
+    /// Covariance health at the end ([`CovarianceHealth::of_estimator`]).
     pub health: Option<CovarianceHealth>,
     /// Why the run stopped early, if it did.
     pub stopped: Option<StopReason>,
@@ -172,6 +183,8 @@ pub struct RunResult {
 /// The SLAM loop: one estimator, one associator, one extractor, fed scan by scan.
 pub struct Slam {
     config: RunConfig,
+    /// The estimators the configuration's name is resolved against.
+    registry: Registry,
     associator: Box<dyn Associator>,
     extractor: Option<Extractor>,
     estimator: Option<Box<dyn Estimator>>,
@@ -208,6 +221,8 @@ struct TruthTracker {
     lines: HashMap<u64, (Vector2<f64>, Vector2<f64>)>,
     /// Per feature: its wall line and covered interval (if the reference was known).
     features: HashMap<FeatureId, (u64, Option<(f64, f64)>)>,
+    /// Features counted as missed pairings when they were added.
+    missed: std::collections::HashSet<FeatureId>,
 }
 
 impl TruthTracker {
@@ -229,16 +244,17 @@ impl TruthTracker {
         Some((ta.min(tb), ta.max(tb)))
     }
 
-    /// Counts the pairings with a feature of another wall line, and the new features that
-    /// overlap an existing feature of their own wall line by [`MISSED_OVERLAP`]; then
-    /// records the new features and grows the paired ones.
+    /// Counts the pairings with a feature of another wall line (fusions of features
+    /// included), the new features that overlap an existing feature of their own wall line by
+    /// [`MISSED_OVERLAP`], and the fusions that recover such a miss; then records the new
+    /// features and grows the paired ones.
     fn check(
         &mut self,
         observations: &[Observation],
         report: &UpdateReport,
         truth: Option<Pose2>,
-    ) -> (usize, usize) {
-        let (mut mismatched, mut missed) = (0, 0);
+    ) -> (usize, usize, usize) {
+        let (mut mismatched, mut missed, mut recovered) = (0, 0, 0);
         for &(i, f) in &report.paired {
             let Some(label) = observations[i].id else { continue };
             let seen = self.interval(&observations[i], label, truth);
@@ -262,11 +278,32 @@ impl TruthTracker {
                 })
             {
                 missed += 1;
+                self.missed.insert(f);
             }
             added.push((f, (label, seen)));
         }
         self.features.extend(added);
-        (mismatched, missed)
+        for (merged, into) in &report.fused {
+            let (Some((a, covered)), Some((b, _))) =
+                (self.features.get(merged).copied(), self.features.get(into))
+            else {
+                continue;
+            };
+            if a == *b {
+                if self.missed.remove(merged) {
+                    recovered += 1;
+                }
+                if let (Some((c, d)), Some((_, into_covered))) =
+                    (covered, self.features.get_mut(into))
+                {
+                    *into_covered =
+                        Some(into_covered.map_or((c, d), |(e, f)| (e.min(c), f.max(d))));
+                }
+            } else {
+                mismatched += 1;
+            }
+        }
+        (mismatched, missed, recovered)
     }
 }
 
@@ -298,22 +335,31 @@ fn observation_labels(extraction: &Extraction, beam_labels: &[Option<u64>]) -> V
 }
 
 impl Slam {
-    /// A loop for `config`, validated; the estimator is built at the first scan, at the
-    /// odometry pose of that scan.
+    /// A loop for `config`, validated, with the built-in estimators
+    /// ([`Registry::builtin`]); the estimator is built at the first scan, at the odometry
+    /// pose of that scan.
     ///
     /// # Errors
     /// The configuration's errors ([`RunConfig::validate`]), and the estimator's.
     pub fn new(config: RunConfig) -> Result<Self, PipelineError> {
-        config.validate()?;
+        Self::with_registry(config, Registry::builtin())
+    }
+
+    /// A loop for `config` whose estimator is resolved against `registry` (the built-ins
+    /// and whatever a downstream crate registered).
+    ///
+    /// # Errors
+    /// The configuration's errors ([`RunConfig::validate_with`]), and the estimator's.
+    pub fn with_registry(config: RunConfig, registry: Registry) -> Result<Self, PipelineError> {
+        config.validate_with(&registry)?;
         let associator = config.association.build()?;
         // Fail now, not at the first scan, for an estimator that cannot be built.
-        build_estimator(
-            &config.estimator,
-            &Gaussian { mean: Pose2::IDENTITY, cov: Matrix3::zeros() },
-        )?;
+        registry
+            .build(&config.estimator, &Gaussian { mean: Pose2::IDENTITY, cov: Matrix3::zeros() })?;
         let extractor = config.extraction.config.map(Extractor::new).transpose()?;
         Ok(Self {
             config,
+            registry,
             associator,
             extractor,
             estimator: None,
@@ -401,7 +447,7 @@ impl Slam {
                 value: e.to_string(),
                 why: "the odometry pose at the first scan must be finite",
             })?;
-            self.estimator = Some(build_estimator(&self.config.estimator, &initial)?);
+            self.estimator = Some(self.registry.build(&self.config.estimator, &initial)?);
         }
         let Some(estimator) = self.estimator.as_deref_mut() else {
             return Err(PipelineError::Config {
@@ -422,37 +468,43 @@ impl Slam {
         let (mut extract_ms, mut update_ms) = (0.0, 0.0);
         let mut observations = Vec::new();
         let mut report = None;
-        let (mut labelled, mut mismatched, mut missed) = (0, 0, 0);
+        let (mut labelled, mut mismatched, mut missed, mut recovered) = (0, 0, 0, 0);
         if update {
             self.travel = (0.0, 0.0);
             let t_extract = Instant::now();
-            if self.extractor.is_none() {
-                let config = self.config.extraction.resolve(scan.scan.len());
-                self.extractor = Some(Extractor::new(config)?);
-            }
-            let Some(extractor) = &self.extractor else {
-                return Err(PipelineError::Config {
-                    what: "extraction",
-                    value: scan.scan.len().to_string(),
-                    why: "no extractor for this beam count",
-                });
-            };
-            let extraction = extractor.extract(&scan.scan);
-            observations = extraction.observations();
-            if let Some(beams) = &scan.beam_labels {
-                for (obs, label) in
-                    observations.iter_mut().zip(observation_labels(&extraction, beams))
-                {
-                    obs.id = label;
+            if let Some(ready) = &scan.observations {
+                // Ready-made observations (rb-logs): nothing to extract.
+                observations.clone_from(ready);
+            } else {
+                if self.extractor.is_none() {
+                    let config = self.config.extraction.resolve(scan.scan.len());
+                    self.extractor = Some(Extractor::new(config)?);
+                }
+                let Some(extractor) = &self.extractor else {
+                    return Err(PipelineError::Config {
+                        what: "extraction",
+                        value: scan.scan.len().to_string(),
+                        why: "no extractor for this beam count",
+                    });
+                };
+                let extraction = extractor.extract(&scan.scan);
+                observations = extraction.observations();
+                if let Some(beams) = &scan.beam_labels {
+                    for (obs, label) in
+                        observations.iter_mut().zip(observation_labels(&extraction, beams))
+                    {
+                        obs.id = label;
+                    }
                 }
             }
             extract_ms = ms(t_extract);
             let t_update = Instant::now();
             let r = estimator.update(&observations, self.associator.as_ref())?;
             update_ms = ms(t_update);
-            if scan.beam_labels.is_some() {
+            if scan.beam_labels.is_some() || scan.observations.is_some() {
                 labelled = observations.iter().filter(|o| o.id.is_some()).count();
-                (mismatched, missed) = self.truth.check(&observations, &r, scan.reference);
+                (mismatched, missed, recovered) =
+                    self.truth.check(&observations, &r, scan.reference);
             }
             report = Some(r);
         }
@@ -478,6 +530,8 @@ impl Slam {
             labelled,
             mismatched,
             missed,
+            fused: report.as_ref().map_or(0, |r| r.fused.len()),
+            recovered,
             predict_ms,
             extract_ms,
             update_ms,
@@ -560,7 +614,7 @@ impl Slam {
         }
         if stopped.is_none()
             && let Some(e) = self.estimator.as_deref_mut()
-            && let Err(err) = e.finish()
+            && let Err(err) = e.finish(self.associator.as_ref())
         {
             stopped = Some(StopReason {
                 step: self.records.len(),
@@ -576,7 +630,7 @@ impl Slam {
             records: self.records.clone(),
             features: estimator.map(|e| e.features()).unwrap_or_default(),
             state_dim: estimator.map_or(0, |e| e.state_dim()),
-            health: estimator.map(covariance_health),
+            health: estimator.map(CovarianceHealth::of_estimator),
             stopped,
             odometry: integrator.stats(),
             extraction: self.extractor.as_ref().map(|e| *e.config()),

@@ -7,10 +7,17 @@
 //! pose (simulated truth, or the corrected poses of a SLAM output) and, for simulated logs,
 //! the true wall behind every beam ([`SourceScan::beam_labels`]), from which the loop labels
 //! each observation so that pairings can be checked.
+//!
+//! A source may also hand out **ready-made observations** instead of laser beams
+//! ([`SourceScan::observations`]): the rb-logs of range-bearing point landmarks
+//! ([`Source::rblog`]) do, so that they run through the same SLAM loop as laser logs, with
+//! no extraction.
 
+use segslam_estimators::RangeBearing;
 use segslam_eval::{StampedPose, TimeIndex};
-use segslam_geometry::{LaserScan, Odometry, OdometryReading, Pose2, angle_diff};
+use segslam_geometry::{LaserScan, Observation, Odometry, OdometryReading, Pose2, angle_diff};
 use segslam_io::carmen::{CarmenLog, CarmenRecord};
+use segslam_io::rblog::RbLog;
 use segslam_io::synth::SyntheticOdometry;
 use segslam_sim::{SimulatedLog, World};
 use serde::{Deserialize, Serialize};
@@ -28,6 +35,18 @@ pub struct SourceScan {
     /// For each beam, the identity of the true wall line it hit (simulated logs: colinear
     /// wall pieces share one identity, see [`line_labels`]).
     pub beam_labels: Option<Vec<Option<u64>>>,
+    /// Observations already made (robot frame), used instead of extracting segments from
+    /// `scan`, which then has no beams (rb-logs); their [`Observation::id`] is the true
+    /// identity of what they see, when the source knows it.
+    pub observations: Option<Vec<Observation>>,
+}
+
+impl SourceScan {
+    /// A scan of laser beams, with nothing else known about it.
+    #[must_use]
+    pub fn laser(scan: LaserScan) -> Self {
+        Self { scan, reference: None, beam_labels: None, observations: None }
+    }
 }
 
 /// One message of a source.
@@ -97,7 +116,7 @@ pub struct SourceInfo {
     /// Its name (dataset, world or file stem).
     pub name: String,
     /// What kind of source it is (`carmen`, `mcap`, `simulator`, `synthetic-odometry`,
-    /// `events`).
+    /// `rb-log`, `events`).
     pub kind: String,
     /// Number of scans, when known in advance.
     pub num_scans: Option<usize>,
@@ -107,7 +126,8 @@ pub struct SourceInfo {
     pub odometry: OdometryOrigin,
     /// What the scans' reference poses are, if they have any.
     pub reference: Option<ReferenceKind>,
-    /// Whether scans carry beam labels (the true walls).
+    /// Whether scans carry the truth of what they see: beam labels (the true wall behind each
+    /// beam) or ready-made observations with their true identities.
     pub beam_labels: bool,
 }
 
@@ -214,11 +234,7 @@ impl Source {
                     if embedded {
                         out.push(Ok(SourceEvent::Odometry(s.odometry())));
                     }
-                    out.push(Ok(SourceEvent::Scan(SourceScan {
-                        scan: s.scan,
-                        reference: None,
-                        beam_labels: None,
-                    })));
+                    out.push(Ok(SourceEvent::Scan(SourceScan::laser(s.scan))));
                 }
             }
             out
@@ -254,6 +270,7 @@ impl Source {
                     scan: s.scan,
                     reference: Some(s.world_from_robot),
                     beam_labels: Some(labels),
+                    observations: None,
                 }),
             )
         }));
@@ -282,9 +299,8 @@ impl Source {
                     reading: OdometryReading::Pose(s.odometry_pose),
                 })),
                 Ok(SourceEvent::Scan(SourceScan {
-                    scan: s.scan,
                     reference: Some(s.reference),
-                    beam_labels: None,
+                    ..SourceScan::laser(s.scan)
                 })),
             ]
         });
@@ -324,13 +340,11 @@ impl Source {
         };
         let mut events: Vec<(f64, u8, SourceEvent)> =
             run.odometry.into_iter().map(|o| (o.timestamp, 0, SourceEvent::Odometry(o))).collect();
-        events.extend(scans.into_iter().map(|scan| {
-            (
-                scan.timestamp,
-                1,
-                SourceEvent::Scan(SourceScan { scan, reference: None, beam_labels: None }),
-            )
-        }));
+        events.extend(
+            scans
+                .into_iter()
+                .map(|scan| (scan.timestamp, 1, SourceEvent::Scan(SourceScan::laser(scan)))),
+        );
         events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let source = Self::from_events(info, events.into_iter().map(|(_, _, e)| e).collect());
         if reference.is_empty() {
@@ -338,6 +352,80 @@ impl Source {
         } else {
             source.with_reference(&reference, 1e-6, ReferenceKind::GroundTruth)
         }
+    }
+
+    /// An rb-log of range-bearing point landmarks ([`segslam_io::rblog`]) as ready-made
+    /// observations: its readings turned into point observations by the sensor of its `NOISE`
+    /// line ([`RangeBearing::observation`], labelled with the true landmark ids), its `ODOM`
+    /// increments as odometry messages, its `TRUTH` poses as the reference. The robot starts
+    /// at the origin, known exactly, before step 0 (the format's convention): the source's
+    /// first scan is that start, at time 0 with no observation and the origin as its
+    /// reference, so that step 0 gets its increment like every other step; step `k` is at
+    /// time `k + 1` (s).
+    ///
+    /// # Errors
+    /// [`PipelineError::Source`] for a log without a `NOISE` line or with a sensor noise or
+    /// reading the range-bearing model refuses (naming the step and the landmark).
+    pub fn rblog(log: &RbLog, name: impl Into<String>) -> Result<Self, PipelineError> {
+        let name = name.into();
+        let bad = |why: String| PipelineError::Source { source_name: name.clone(), why };
+        let Some(noise) = log.noise else {
+            return Err(bad(
+                "no NOISE line: the run needs the sensor's range and bearing deviations".into(),
+            ));
+        };
+        let sensor = RangeBearing::new(noise.range, noise.bearing)
+            .map_err(|e| bad(format!("the NOISE line's range and bearing: {e}")))?;
+        let empty = |t: f64| {
+            LaserScan::new(t, Vec::new(), Vec::new(), 0.0, 1.0, Pose2::IDENTITY)
+                .map_err(|e| bad(format!("step at t = {t}: {e}")))
+        };
+        let truth = log.steps.iter().all(|s| s.truth.is_some()) && !log.steps.is_empty();
+        let mut events = Vec::with_capacity(3 * log.steps.len() + 2);
+        events.push(SourceEvent::Odometry(Odometry {
+            timestamp: 0.0,
+            reading: OdometryReading::Pose(Pose2::IDENTITY),
+        }));
+        events.push(SourceEvent::Scan(SourceScan {
+            scan: empty(0.0)?,
+            reference: truth.then_some(Pose2::IDENTITY),
+            beam_labels: None,
+            observations: Some(Vec::new()),
+        }));
+        for (k, step) in log.steps.iter().enumerate() {
+            let t = (k + 1) as f64;
+            if let Some(u) = step.odometry {
+                events.push(SourceEvent::Odometry(Odometry {
+                    timestamp: t,
+                    reading: OdometryReading::Increment(u),
+                }));
+            }
+            let observations = step
+                .observations
+                .iter()
+                .map(|o| {
+                    sensor.observation(o.range, o.bearing, Some(o.id)).map_err(|e| {
+                        bad(format!("step {k}: the observation of landmark {}: {e}", o.id))
+                    })
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            events.push(SourceEvent::Scan(SourceScan {
+                scan: empty(t)?,
+                reference: step.truth,
+                beam_labels: None,
+                observations: Some(observations),
+            }));
+        }
+        let info = SourceInfo {
+            name: name.clone(),
+            kind: "rb-log".into(),
+            num_scans: Some(log.steps.len() + 1),
+            scan_time_span: Some((0.0, log.steps.len() as f64)),
+            odometry: OdometryOrigin::Messages,
+            reference: truth.then_some(ReferenceKind::GroundTruth),
+            beam_labels: true,
+        };
+        Ok(Self::from_events(info, events))
     }
 
     /// The same source with reference poses taken from `reference` (e.g. a simulated log's

@@ -13,10 +13,10 @@ use segslam_io::map::{MapSegment, MapSnapshot};
 use serde::{Deserialize, Serialize};
 
 use crate::PipelineError;
-use crate::health::CovarianceHealth;
 use crate::odometry::OdometryStats;
 use crate::slam::{RunResult, StepRecord, StopReason};
 use crate::source::ReferenceKind;
+use segslam_estimators::CovarianceHealth;
 
 /// Percentiles of a sample (nearest rank).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -113,8 +113,12 @@ pub struct PairingSummary {
     /// Pairings with a feature of another wall line.
     pub mismatched: usize,
     /// Observations added as new features although a feature of their wall line already
-    /// covered at least 0.2 m of the same part of the wall (a missed pairing).
+    /// covered at least 0.2 m of the same part of the wall (a missed pairing), less those
+    /// fused into a feature of their wall line later (map joining).
     pub missed: usize,
+    /// Features fused into others (map joining), wrong ones counted in `mismatched`.
+    #[serde(default)]
+    pub fused: usize,
 }
 
 /// A run in numbers: what `summary.json` holds (with the xtask's provenance around it).
@@ -172,6 +176,9 @@ pub struct RunSummary {
     pub ate: Option<AteReport>,
     /// The same for the odometry.
     pub odometry_ate_rmse: Option<f64>,
+    /// Distance (m) between the estimated and the reference position at the last scan with a
+    /// reference.
+    pub final_position_error: Option<f64>,
     /// Mean NEES of the robot pose against the reference (3 dof).
     pub anees: Option<f64>,
     /// More on the NEES.
@@ -288,7 +295,9 @@ impl RunSummary {
             labelled: records.iter().map(|r| r.labelled).sum(),
             paired: records.iter().map(|r| r.paired).sum(),
             mismatched: records.iter().map(|r| r.mismatched).sum(),
-            missed: records.iter().map(|r| r.missed).sum(),
+            missed: records.iter().map(|r| r.missed).sum::<usize>()
+                - records.iter().map(|r| r.recovered).sum::<usize>(),
+            fused: records.iter().map(|r| r.fused).sum(),
         });
         Ok(Self {
             dataset: result.info.name.clone(),
@@ -319,6 +328,9 @@ impl RunSummary {
             reference: if reference.is_empty() { None } else { result.info.reference },
             ate_rmse: ate_report.as_ref().map(|a| a.translational_rmse),
             odometry_ate_rmse: ate(&odometry, &reference).map(|a| a.translational_rmse),
+            final_position_error: records.iter().rev().find_map(|r| {
+                r.reference.map(|t| (r.robot.translation() - t.translation()).norm())
+            }),
             ate: ate_report,
             anees: nees_summary.map(|n| n.mean),
             nees: nees_summary,

@@ -91,7 +91,7 @@ fn odometry_only_reproduces_dead_reckoning_and_its_covariance_is_consistent() {
     // The simulator preset's noise is the simulator's, so the integrated covariance is the
     // true one to first order: over 20 seeds the NEES of the final pose averages 3.
     let mut config = RunConfig::simulator();
-    config.estimator = EstimatorConfig::Odometry;
+    config.estimator = EstimatorConfig::from_name("odometry").expect("built-in");
     let mut finals = Vec::new();
     for seed in 0..20 {
         let log = simulate("corridor", 100 + seed);
@@ -113,7 +113,7 @@ fn odometry_only_reproduces_dead_reckoning_and_its_covariance_is_consistent() {
 #[test]
 fn every_estimator_runs() {
     let log = simulate("office", 5);
-    for name in EstimatorConfig::NAMES {
+    for name in segslam_pipeline::Registry::builtin().names() {
         let mut config = RunConfig::simulator();
         config.estimator = EstimatorConfig::from_name(name).expect("known");
         let result = run(config, Source::simulated(log.clone()), Some(40));
@@ -123,7 +123,7 @@ fn every_estimator_runs() {
         assert!(result.health.as_ref().expect("checked").healthy, "{name}");
     }
     let mut explicit = RunConfig::simulator();
-    explicit.estimator = EstimatorConfig::Ekf(EkfConfig::explicit());
+    explicit.estimator = EstimatorConfig::new("ekf", &EkfConfig::explicit()).expect("valid");
     let result = run(explicit, Source::simulated(log), Some(40));
     assert!(result.stopped.is_none());
 }
@@ -187,7 +187,7 @@ fn carmen_source(text: &str, odometry: CarmenOdometry) -> Source {
 fn carmen_odom_lines_are_interpolated_to_the_embedded_odometry() {
     let text = corridor_log();
     let mut config = RunConfig::real();
-    config.estimator = EstimatorConfig::Odometry;
+    config.estimator = EstimatorConfig::from_name("odometry").expect("built-in");
     let lines = run(config.clone(), carmen_source(&text, CarmenOdometry::OdomLines), None);
     let embedded = run(config.clone(), carmen_source(&text, CarmenOdometry::Embedded), None);
     assert_eq!(lines.records.len(), 20);
