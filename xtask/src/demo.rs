@@ -6,18 +6,19 @@
 use std::time::Instant;
 
 use anyhow::Result;
+use segslam_estimators::Registry;
 
 use crate::report::workspace_target;
 use crate::run::{Outputs, RunArgs, check_finished, execute, prepare, print_summary};
 
 /// Runs `cargo xtask demo`.
-pub(crate) fn run() -> Result<()> {
+pub(crate) fn run(registry: &Registry) -> Result<()> {
     let start = Instant::now();
     let mut args = RunArgs::sim("loop");
     args.seed = Some(1);
     let estimator = "ekf-shape";
     args.estimator = Some(estimator.into());
-    let prepared = prepare(&args)?;
+    let prepared = prepare(&args, registry)?;
     println!(
         "segslam demo: EKF-SLAM with wall segments (SPMap) on the simulated `loop` world, \
          {estimator} + JCBB"

@@ -5,6 +5,7 @@
 //! cargo xtask experiment loops [--seeds 20] [--worlds loop,two-loops] [--uncalibrated]
 //! cargo xtask experiment belgioioso [--seeds 10]
 //! cargo xtask experiment real [--datasets intel,mit-csail,fr-clinic]
+//! cargo xtask experiment corridor [--seed 1]
 //! ```
 //!
 //! Every experiment runs each estimator of `--estimators` (default `ekf,ekf-shape`) with its
@@ -17,7 +18,8 @@
 //! ([`segslam_eval::loops`]) are the loop closures; at each, the closure is judged over the
 //! window of 15 m of path that follows the return. A loop is **closed** when, in the window,
 //! (a) at least [`MIN_OLD_PAIRINGS`] observations paired with features mapped before the
-//! loop (at least 30 m of path earlier), (b) no observation paired with a feature of another
+//! loop (at least 30 m of path earlier; with map joining, an observation paired with a local
+//! feature counts when the window's joins fused that feature into such an old one), (b) no observation paired with a feature of another
 //! wall line (simulated worlds, where the walls are known), and (c) the closure error of
 //! the estimate (its relative pose to the old step against the reference's) is under
 //! [`MAX_CLOSURE_M`] and [`MAX_CLOSURE_DEG`]. A missed closure fails (a), a wrong one (b)
@@ -32,8 +34,10 @@ use clap::{Args, Subcommand};
 use segslam_eval::loops::{RevisitConfig, closure_error, find_revisits, path_lengths};
 use segslam_eval::nees::MonteCarloNees;
 use segslam_geometry::Pose2;
-use segslam_pipeline::{StepHook, StepView};
+use segslam_pipeline::{Registry, StepHook, StepView};
 use serde::Serialize;
+
+mod corridor;
 
 use crate::report::{Provenance, provenance, workspace_target, write_json};
 use crate::run::{Finished, Outputs, RunArgs, execute_with, prepare};
@@ -51,7 +55,7 @@ pub(crate) struct ExperimentArgs {
     /// Which experiment.
     #[command(subcommand)]
     which: Which,
-    /// Estimators to compare.
+    /// Estimators to compare (registered names).
     #[arg(long, value_delimiter = ',', default_value = "ekf,ekf-shape", global = true)]
     estimators: Vec<String>,
     /// A run configuration (TOML) for every run instead of the presets.
@@ -89,15 +93,51 @@ enum Which {
         #[arg(long, value_delimiter = ',', default_value = "intel,mit-csail,fr-clinic")]
         datasets: Vec<String>,
     },
+    /// The `corridor` world there and back (the paper's Fig. 17): the robot's heading
+    /// variance along the route, one run per estimator.
+    Corridor {
+        /// The simulation seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
 }
 
-/// Which map features each step paired with, and when each was made.
+impl ExperimentArgs {
+    /// The command line that reproduces this experiment (for the results' provenance).
+    fn command(&self, what: &str) -> String {
+        let mut c =
+            format!("cargo xtask experiment {what} --estimators {}", self.estimators.join(","));
+        if let Some(config) = &self.config {
+            let _ = write!(c, " --config {}", config.display());
+        }
+        c
+    }
+}
+
+/// Which map features each step paired with, when each was made and (map joining) which
+/// features merged into which.
 #[derive(Default)]
 struct PairingLog {
     /// Feature ids paired at each step.
     paired: Vec<Vec<u64>>,
     /// Step at which each feature was added.
     created: HashMap<u64, usize>,
+    /// Features fused into another: `id -> (the id it merged into, step)`.
+    fused_into: HashMap<u64, (u64, usize)>,
+}
+
+impl PairingLog {
+    /// The feature `id` stands for at step `by`: itself, or (map joining) the feature it was
+    /// fused into at or before `by`, followed through chains of fusions.
+    fn resolve(&self, mut id: u64, by: usize) -> u64 {
+        for _ in 0..self.fused_into.len() {
+            match self.fused_into.get(&id) {
+                Some(&(into, k)) if k <= by => id = into,
+                _ => break,
+            }
+        }
+        id
+    }
 }
 
 impl StepHook for PairingLog {
@@ -111,6 +151,9 @@ impl StepHook for PairingLog {
         if let Some(r) = view.report {
             for (_, id) in &r.added {
                 self.created.insert(id.0, k);
+            }
+            for (from, into) in &r.fused {
+                self.fused_into.insert(from.0, (into.0, k));
             }
         }
         self.paired.push(ids);
@@ -151,7 +194,9 @@ struct RunRow {
     state_dim: usize,
     wall_s: f64,
     realtime_factor: f64,
+    step_ms_p50: f64,
     step_ms_p95: f64,
+    step_ms_max: f64,
     ate_rmse: Option<f64>,
     odometry_ate_rmse: Option<f64>,
     anees: Option<f64>,
@@ -182,8 +227,11 @@ fn closures(finished: &Finished, log: &PairingLog, labelled: bool) -> Result<Vec
     let mut out = Vec::new();
     for r in find_revisits(&reference, &config)? {
         let before = r.path_at_start - config.min_gap;
+        // An observation paired with a feature made before the loop, or (map joining) with a
+        // local feature that was fused into one by the window's end.
         let old_pairings = (r.start..=r.end)
             .flat_map(|k| log.paired[k].iter())
+            .map(|&id| log.resolve(id, r.end))
             .filter(|id| log.created.get(id).is_some_and(|&c| s[c] < before))
             .count();
         let mismatched =
@@ -208,8 +256,14 @@ fn closures(finished: &Finished, log: &PairingLog, labelled: bool) -> Result<Vec
     Ok(out)
 }
 
-fn one_run(args: &RunArgs, group: &str, out: &Path, plots: bool) -> Result<RunRow> {
-    let prepared = prepare(args)?;
+fn one_run(
+    args: &RunArgs,
+    registry: &Registry,
+    group: &str,
+    out: &Path,
+    plots: bool,
+) -> Result<RunRow> {
+    let prepared = prepare(args, registry)?;
     let labelled = args.sim.is_some();
     let outputs = Outputs { mcap: false, plots, progress: false, map_every: 0, max_scans: None };
     let mut log = PairingLog::default();
@@ -228,7 +282,9 @@ fn one_run(args: &RunArgs, group: &str, out: &Path, plots: bool) -> Result<RunRo
         state_dim: s.state_dim,
         wall_s: s.wall_s,
         realtime_factor: s.realtime_factor,
+        step_ms_p50: s.step_ms.p50,
         step_ms_p95: s.step_ms.p95,
+        step_ms_max: s.step_ms.max,
         ate_rmse: s.ate_rmse,
         odometry_ate_rmse: s.odometry_ate_rmse,
         anees: s.anees,
@@ -378,9 +434,9 @@ fn opt(v: Option<f64>, digits: usize) -> String {
 }
 
 /// Runs `cargo xtask experiment`.
-pub(crate) fn run(args: &ExperimentArgs) -> Result<()> {
+pub(crate) fn run(args: &ExperimentArgs, registry: &Registry) -> Result<()> {
     for e in &args.estimators {
-        segslam_pipeline::EstimatorConfig::from_name(e)?;
+        registry.get(e)?;
     }
     match &args.which {
         Which::Loops { seeds, worlds, uncalibrated } => {
@@ -397,7 +453,7 @@ pub(crate) fn run(args: &ExperimentArgs) -> Result<()> {
                         a.seed = Some(seed);
                         a.uncalibrated = *uncalibrated;
                         let dir = out.join(w).join(e).join(format!("seed-{seed}"));
-                        let row = one_run(&a, w, &dir, seed == 1)?;
+                        let row = one_run(&a, registry, w, &dir, seed == 1)?;
                         eprintln!(
                             "{w} {e} seed {seed}: ATE {} m, ANEES {}, closed {:?}",
                             opt(row.ate_rmse, 3),
@@ -409,11 +465,11 @@ pub(crate) fn run(args: &ExperimentArgs) -> Result<()> {
                 }
             }
             let md = loop_table(&rows, worlds, &args.estimators);
-            let command = format!(
-                "cargo xtask experiment loops --seeds {seeds} --worlds {}{}",
+            let command = args.command(&format!(
+                "loops --seeds {seeds} --worlds {}{}",
                 worlds.join(","),
                 if *uncalibrated { " --uncalibrated" } else { "" }
-            );
+            ));
             write_results(&out, name, &command, &rows, &md)
         }
         Which::Belgioioso { seeds } => {
@@ -427,7 +483,7 @@ pub(crate) fn run(args: &ExperimentArgs) -> Result<()> {
                     a.dataset = Some("belgioioso".into());
                     a.seed = Some(seed);
                     let dir = out.join(e).join(format!("seed-{seed}"));
-                    let row = one_run(&a, "belgioioso", &dir, seed == 0)?;
+                    let row = one_run(&a, registry, "belgioioso", &dir, seed == 0)?;
                     eprintln!(
                         "belgioioso {e} seed {seed}: ATE {} m, closures {:?}",
                         opt(row.ate_rmse, 3),
@@ -443,7 +499,7 @@ pub(crate) fn run(args: &ExperimentArgs) -> Result<()> {
                 }
             }
             let md = loop_table(&rows, &["belgioioso".to_string()], &args.estimators);
-            let command = format!("cargo xtask experiment belgioioso --seeds {seeds}");
+            let command = args.command(&format!("belgioioso --seeds {seeds}"));
             write_results(&out, "belgioioso", &command, &rows, &md)
         }
         Which::Real { datasets } => {
@@ -455,7 +511,7 @@ pub(crate) fn run(args: &ExperimentArgs) -> Result<()> {
                     a.sim = None;
                     a.dataset = Some(d.clone());
                     let dir = out.join(d).join(e);
-                    let row = one_run(&a, d, &dir, true)?;
+                    let row = one_run(&a, registry, d, &dir, true)?;
                     eprintln!(
                         "{d} {e}: relations {} m {}°, {:.1} s",
                         opt(row.relations_trans_mean, 3),
@@ -470,13 +526,13 @@ pub(crate) fn run(args: &ExperimentArgs) -> Result<()> {
             }
             let mut md = String::from(
                 "| dataset | estimator | scans | features | relations n | trans error m, mean ± std \
-                 | rot error °, mean | dead reckoning m, ° | wall s | real-time factor | step \
-                 p95 ms | healthy |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+                 | rot error °, mean | dead reckoning m, ° | wall s | real-time factor | step ms \
+                 p50 / p95 / max | healthy |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
             );
             for r in &rows {
                 let _ = writeln!(
                     md,
-                    "| {} | {} | {} | {} | {} | {} ± {} | {} | {}, {} | {:.1} | {:.1} | {:.2} | {} |",
+                    "| {} | {} | {} | {} | {} | {} ± {} | {} | {}, {} | {:.1} | {:.1} | {:.2} / {:.2} / {:.1} | {} |",
                     r.group,
                     r.estimator,
                     r.scans,
@@ -489,7 +545,9 @@ pub(crate) fn run(args: &ExperimentArgs) -> Result<()> {
                     opt(r.odometry_relations_rot_mean_deg, 2),
                     r.wall_s,
                     r.realtime_factor,
+                    r.step_ms_p50,
                     r.step_ms_p95,
+                    r.step_ms_max,
                     match (&r.stopped, r.healthy) {
                         (Some(e), _) => format!("stopped: {e}"),
                         (None, Some(h)) => h.to_string(),
@@ -497,8 +555,13 @@ pub(crate) fn run(args: &ExperimentArgs) -> Result<()> {
                     }
                 );
             }
-            let command = format!("cargo xtask experiment real --datasets {}", datasets.join(","));
+            let command = args.command(&format!("real --datasets {}", datasets.join(",")));
             write_results(&out, "real", &command, &rows, &md)
+        }
+        Which::Corridor { seed } => {
+            let out = args.out.clone().unwrap_or_else(|| workspace_target("experiments/corridor"));
+            let command = args.command(&format!("corridor --seed {seed}"));
+            corridor::run(&args.estimators, args.config.as_ref(), *seed, &out, registry, &command)
         }
     }
 }
@@ -514,12 +577,74 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("segslam-exp-{}", std::process::id()));
         let mut a = quiet(RunArgs::sim("loop"), "ekf-shape", None);
         a.seed = Some(3);
-        let row = one_run(&a, "loop", &dir, false).expect("runs");
+        let row = one_run(&a, &Registry::builtin(), "loop", &dir, false).expect("runs");
         assert_eq!(row.closures.len(), 1, "{:?}", row.closures);
         let c = &row.closures[0];
         assert!(c.closed, "{c:?}");
         assert!(c.old_pairings >= MIN_OLD_PAIRINGS && c.mismatched == Some(0), "{c:?}");
         assert!(c.path_m > 90.0 && c.path_m < 100.0, "{c:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// The committed model-noise configuration is the simulator preset but for the segment
+    /// model noise, so that the two tables of `docs/results.md` differ in that alone.
+    #[test]
+    fn the_model_noise_fixture_is_the_simulator_preset_but_for_the_noise() {
+        use segslam_estimators::{EkfConfig, EstimatorConfig};
+        use segslam_pipeline::RunConfig;
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../fixtures/configs/simulator-model-noise.toml");
+        let text = std::fs::read_to_string(&path).expect("the fixture is committed");
+        let config = RunConfig::from_toml(&text).expect("valid");
+        let ekf =
+            EkfConfig { segment_model_noise: [0.01, 0.2f64.to_radians()], ..EkfConfig::robust() };
+        let mut expected = RunConfig::simulator();
+        expected.estimator = EstimatorConfig::new("ekf", &ekf).expect("serialises");
+        assert_eq!(config, expected);
+    }
+
+    /// The known-correspondences configuration is the simulator preset but for the
+    /// association.
+    #[test]
+    fn the_known_association_fixture_is_the_simulator_preset_but_for_the_association() {
+        use segslam_association::AssociatorConfig;
+        use segslam_estimators::{EkfConfig, EstimatorConfig};
+        use segslam_pipeline::RunConfig;
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/configs/simulator-known.toml");
+        let text = std::fs::read_to_string(&path).expect("the fixture is committed");
+        let config = RunConfig::from_toml(&text).expect("valid");
+        let mut expected = RunConfig::simulator();
+        expected.association = AssociatorConfig::Known;
+        expected.estimator = EstimatorConfig::new("ekf", &EkfConfig::robust()).expect("serialises");
+        assert_eq!(config, expected);
+    }
+
+    #[test]
+    fn fusions_resolve_to_the_feature_they_merged_into_by_the_step() {
+        let mut log = PairingLog::default();
+        log.fused_into.insert(7, (3, 10));
+        log.fused_into.insert(3, (1, 20));
+        assert_eq!(log.resolve(7, 5), 7, "not fused yet");
+        assert_eq!(log.resolve(7, 10), 3);
+        assert_eq!(log.resolve(7, 25), 1, "through the chain");
+        assert_eq!(log.resolve(9, 25), 9);
+    }
+
+    /// With map joining the observations of the return pair with local features; the loop
+    /// counts as closed through the joins that fused them into the old walls.
+    #[test]
+    fn a_short_simulated_loop_closes_with_local_maps() {
+        let dir = std::env::temp_dir().join(format!("segslam-exp-lm-{}", std::process::id()));
+        let config = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../fixtures/configs/simulator-model-noise.toml");
+        let mut a = quiet(RunArgs::sim("loop"), "local-maps", Some(&config));
+        a.seed = Some(3);
+        let row = one_run(&a, &Registry::builtin(), "loop", &dir, false).expect("runs");
+        assert_eq!(row.closures.len(), 1, "{:?}", row.closures);
+        let c = &row.closures[0];
+        assert!(c.closed, "{c:?}");
+        assert!(c.old_pairings >= MIN_OLD_PAIRINGS && c.mismatched == Some(0), "{c:?}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -1,0 +1,114 @@
+//! The arguments of `cargo xtask run`.
+
+use std::path::PathBuf;
+
+use clap::builder::PossibleValuesParser;
+use clap::{ArgGroup, Args, ValueEnum};
+use segslam_association::AssociatorConfig;
+use segslam_sim::worlds;
+
+/// Which odometry of a CARMEN log to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum OdometryArg {
+    /// `ODOM` lines if the log has them, else the poses in the laser lines.
+    Auto,
+    /// The `ODOM` lines, interpolated at the scan timestamps.
+    OdomLines,
+    /// The odometry pose embedded in each laser line.
+    Embedded,
+}
+
+/// Arguments of `cargo xtask run`.
+#[derive(Debug, Clone, Args)]
+#[command(group(ArgGroup::new("source").required(true).args(["dataset", "input", "sim"])))]
+pub(crate) struct RunArgs {
+    /// A dataset under `$SEGSLAM_DATA` (intel, aces, fr079, mit-csail, fr-clinic,
+    /// mit-killian, belgioioso, or any folder with one log).
+    #[arg(long, value_name = "NAME")]
+    pub(crate) dataset: Option<String>,
+    /// A log file: CARMEN (`.clf`, `.log`, plain or `.gz`; a simulated log's
+    /// `<log>.truth.tum` and `<log>.world.json` are picked up), MCAP (`.mcap`) or an rb-log
+    /// of range-bearing point landmarks (`.rblog`).
+    #[arg(long, value_name = "FILE")]
+    pub(crate) input: Option<PathBuf>,
+    /// Simulate a built-in world and run on it.
+    #[arg(long, value_name = "WORLD", value_parser = PossibleValuesParser::new(worlds::NAMES))]
+    pub(crate) sim: Option<String>,
+    /// The estimator (overrides the configuration's): a registered name.
+    #[arg(long, value_name = "NAME")]
+    pub(crate) estimator: Option<String>,
+    /// The data association (overrides the configuration's; paper configuration).
+    #[arg(long, value_parser = PossibleValuesParser::new(AssociatorConfig::NAMES))]
+    pub(crate) assoc: Option<String>,
+    /// A run configuration (TOML, as written to `config.toml`) instead of the preset
+    /// (`simulator` for simulated runs, `real` for everything else).
+    #[arg(long, value_name = "FILE.toml")]
+    pub(crate) config: Option<PathBuf>,
+    /// Output folder (default: `target/segslam/run/<name>-<estimator>` in the workspace).
+    #[arg(long, value_name = "DIR")]
+    pub(crate) out: Option<PathBuf>,
+    /// Seed of the simulation (`--sim`, default 1) or of the synthetic odometry
+    /// (belgioioso, default 0).
+    #[arg(long)]
+    pub(crate) seed: Option<u64>,
+    /// Process only the first N scans.
+    #[arg(long, value_name = "N")]
+    pub(crate) max_scans: Option<usize>,
+    /// Which odometry of a CARMEN log to use (overrides the configuration's).
+    #[arg(long, value_enum)]
+    pub(crate) odometry: Option<OdometryArg>,
+    /// A relations file (Kümmerle et al. 2009) to evaluate against (datasets bring theirs).
+    #[arg(long, value_name = "FILE")]
+    pub(crate) relations: Option<PathBuf>,
+    /// A reference trajectory (TUM) for ATE and NEES (simulated logs bring theirs).
+    #[arg(long, value_name = "FILE.tum")]
+    pub(crate) reference: Option<PathBuf>,
+    /// `--sim`: laser preset, 180, 361 or 720 beams.
+    #[arg(long, default_value_t = 361)]
+    pub(crate) beams: usize,
+    /// `--sim`: odometry with the paper's uncalibrated systematic error (about 6 %).
+    #[arg(long)]
+    pub(crate) uncalibrated: bool,
+    /// Do not write `run.mcap` (faster batch runs).
+    #[arg(long)]
+    pub(crate) no_mcap: bool,
+    /// Do not draw `map.png` and `map.svg`.
+    #[arg(long)]
+    pub(crate) no_plots: bool,
+    /// A map snapshot in `run.mcap` every N scans (and one at the end).
+    #[arg(long, value_name = "N", default_value_t = 20)]
+    pub(crate) map_every: usize,
+    /// No progress bar.
+    #[arg(long)]
+    pub(crate) quiet: bool,
+    /// Print the configuration the run would use (TOML) and stop.
+    #[arg(long)]
+    pub(crate) print_config: bool,
+}
+
+impl RunArgs {
+    /// Arguments for a simulated run with every option at its default.
+    pub(crate) fn sim(world: &str) -> Self {
+        Self {
+            dataset: None,
+            input: None,
+            sim: Some(world.into()),
+            estimator: None,
+            assoc: None,
+            config: None,
+            out: None,
+            seed: None,
+            max_scans: None,
+            odometry: None,
+            relations: None,
+            reference: None,
+            beams: 361,
+            uncalibrated: false,
+            no_mcap: false,
+            no_plots: false,
+            map_every: 20,
+            quiet: false,
+            print_config: false,
+        }
+    }
+}
