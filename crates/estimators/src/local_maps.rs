@@ -126,7 +126,9 @@ impl Default for LocalMapsConfig {
 /// global map ([`SpMapFilter::join`]: composed into the world through the global robot,
 /// associated with the global features by the run's associator, the pairings fused as
 /// perfect constraints with a rank-revealing update, the copies merged), and a new local map
-/// starts at the robot. [`finish`](Estimator::finish) joins the last one.
+/// starts at the robot. The join of a full local map is made at the next update, before its
+/// observations, so that a local map's first walls are seen from its base.
+/// [`finish`](Estimator::finish) joins the last one.
 ///
 /// [`robot`](Estimator::robot) composes the global robot (the current local map's base) with
 /// the local robot; [`features`](Estimator::features) lists the global features and the
@@ -143,6 +145,9 @@ pub struct LocalMaps {
     gates: Option<ShapeGates>,
     /// Odometry path in the current local map (m).
     travelled: f64,
+    /// The current local map is full: it is joined at the next update, before that update's
+    /// observations, so that every local map's first observations are made from its base.
+    pending: bool,
     joins: Vec<JoinReport>,
 }
 
@@ -169,6 +174,7 @@ impl LocalMaps {
             local,
             gates,
             travelled: 0.0,
+            pending: false,
             joins: Vec::new(),
         })
     }
@@ -235,6 +241,7 @@ impl LocalMaps {
         let report = self.global.join(&self.local, associator, self.config.join_tolerance)?;
         self.local = Self::fresh_local(&self.config, &self.global)?;
         self.travelled = 0.0;
+        self.pending = false;
         self.joins.push(report.clone());
         Ok(report)
     }
@@ -261,6 +268,13 @@ impl Estimator for LocalMaps {
         observations: &[Observation],
         associator: &dyn Associator,
     ) -> Result<UpdateReport, EstimatorError> {
+        // A full local map is joined here, at the first scan after it filled, not at the
+        // scan that filled it: the new local map then starts at the robot's pose of this
+        // scan, and this scan's walls are mapped from its base with no robot uncertainty.
+        // Joined at the scan that filled it, a new local map would start one odometry step
+        // before its first observation; with a heading limit below one step's odometry
+        // noise every local map would then hold a single scan.
+        let joined = if self.pending { Some(self.join(associator)?) } else { None };
         let mut report = self.local.update(observations, associator)?;
         if let Some(gates) = &self.gates
             && !report.added.is_empty()
@@ -269,11 +283,11 @@ impl Estimator for LocalMaps {
                 report.added.iter().filter_map(|(_, id)| self.local.element_index(*id)).collect();
             report.constraints = self.local.constrain(&new, gates)?;
         }
-        if self.full() {
-            let joined = self.join(associator)?;
+        if let Some(joined) = joined {
             report.fused = joined.fused;
             report.base_changed = true;
         }
+        self.pending = self.full();
         Ok(report)
     }
 
