@@ -313,3 +313,64 @@ fn a_noisy_fusion_is_the_ekf_update_with_the_model_noise() {
         }
     }
 }
+
+/// A full local map is joined at the next scan, before that scan's observations: the new
+/// local map starts at the robot's pose of that scan, so its first walls are mapped from its
+/// base with no robot uncertainty, and a heading limit below one odometry step's noise does
+/// not fill it at once. (Joined at the scan that filled it, every local map after the first
+/// would start one noisy step before its first observation, and the heading limit would
+/// fill each at its first scan.)
+#[test]
+fn a_full_local_map_is_joined_at_the_next_scan_from_its_base() {
+    let start = Gaussian::new(Pose2::IDENTITY, Matrix3::zeros()).expect("valid");
+    let config = LocalMapsConfig {
+        ekf: EkfConfig::paper(),
+        max_features: 0,
+        max_distance: 2.0,
+        max_heading_std: 3f64.to_radians(),
+        ..LocalMapsConfig::robust()
+    };
+    let mut maps = LocalMaps::new(config, &start).expect("local maps");
+    // One step's heading noise (5°) is above the limit.
+    let q = Matrix3::from_diagonal(&[1e-3, 1e-3, 5f64.to_radians().powi(2)].into());
+    let r = Matrix2::from_diagonal(&[1e-4, 1e-4].into());
+    let landmarks: Vec<Vector2<f64>> = (0..40)
+        .map(|i| Vector2::new(0.5 * f64::from(i), if i % 2 == 0 { 1.5 } else { -1.5 }))
+        .collect();
+    let mut truth = Pose2::IDENTITY;
+    let mut scans_per_map = vec![0usize];
+    for step in 0..30 {
+        if step > 0 {
+            let u = Pose2::new(0.5, 0.0, 0.0);
+            truth = truth.compose(&u);
+            maps.predict(&u, &q).expect("predict");
+        }
+        let joins_before = maps.joins().len();
+        let seen: Vec<Observation> = landmarks
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| (*l - truth.translation()).norm() < 2.5)
+            .map(|(i, l)| {
+                Observation::point(&truth.inverse_transform_point(l), &r)
+                    .expect("valid")
+                    .with_id(i as u64)
+            })
+            .collect();
+        let report = maps.update(&seen, &KnownCorrespondences).expect("update");
+        let joined = maps.joins().len() > joins_before;
+        assert_eq!(report.base_changed, joined);
+        if joined {
+            // The new local map started at this scan's robot, and this scan's walls were
+            // added to it with no robot uncertainty.
+            assert_eq!(maps.local().robot_estimate(), Pose2::IDENTITY);
+            assert!(maps.local().robot_perturbation_covariance().amax() == 0.0);
+            assert!(maps.local().num_features() > 0, "this scan's landmarks are in the new map");
+            scans_per_map.push(0);
+        }
+        *scans_per_map.last_mut().expect("one map") += 1;
+    }
+    maps.finish(&KnownCorrespondences).expect("finish");
+    assert!(scans_per_map.len() >= 5, "local maps: {scans_per_map:?}");
+    let whole = &scans_per_map[..scans_per_map.len() - 1];
+    assert!(whole.iter().all(|&n| n >= 4), "every full local map holds its 2 m: {scans_per_map:?}");
+}
