@@ -18,18 +18,20 @@
 //!   base to the robot (Eq. 29, [`change_of_base`]) before every new feature (`local-ekf`);
 //! - [`Robocentric`]: single-map robocentric mapping (Section 3.3, Fig. 10), the change of
 //!   base to the robot at every prediction, so that updates run with no robot uncertainty
-//!   (`robocentric`).
+//!   (`robocentric`);
+//! - [`LocalMaps`]: local map joining (Section 3.2, ref. 33): small local maps joined into
+//!   the global map through the run's associator (`local-maps`), and robocentric map joining
+//!   (ref. 34) with robocentric local maps (`robocentric-maps`).
 //! - Range-bearing point landmarks for all of them: [`RangeBearing`] turns readings into
 //!   point observations, [`MeasurementForm::RangeBearing`] pairs them as range and bearing
 //!   (bearing wrapped), [`EkfConfig::range_bearing`] is the preset.
 //!
-//! [`EstimatorConfig`] builds any of them by name (`odometry`, `ekf`, `ekf-shape`,
-//! `local-ekf`, `robocentric`) from a serde configuration, as a `Box<dyn Estimator>`; every estimator reports
+//! The [`Registry`] builds any of them by name (`cargo xtask estimators` lists the names) from
+//! a serde configuration, as a `Box<dyn Estimator>`; every estimator reports
 //! the [`CovarianceHealth`] of its whole state ([`Estimator::covariance_health`]).
 //!
-//! **Planned** (see `docs/architecture.md`, "Estimators"): local map joining (3.2),
-//! robocentric map joining, the tree of transformations and its optimistic version (3.4),
-//! first-estimates Jacobians and observability-constrained EKF.
+//! **Planned** (see `docs/architecture.md`, "Estimators"): the tree of transformations and
+//! its optimistic version (3.4), first-estimates Jacobians and observability-constrained EKF.
 //!
 //! ## Segments (Section 2.1, Fig. 9)
 //!

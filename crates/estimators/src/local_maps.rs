@@ -8,7 +8,7 @@ use segslam_association::Associator;
 use segslam_geometry::{Gaussian, Observation, Pose2};
 use serde::{Deserialize, Serialize};
 
-use crate::checks::{perturbation_to_additive, symmetrize3};
+use crate::checks::{additive_to_perturbation, perturbation_to_additive, symmetrize3};
 use crate::filter::{BasePolicy, JoinReport, SpMapFilter};
 use crate::shape::ShapeGates;
 use crate::{
@@ -31,6 +31,11 @@ pub struct LocalMapsConfig {
     /// The local maps' shape constraints (the paper's experiments: parallelism only,
     /// [`ShapeConfig::parallel_only`]).
     pub shape: ShapeConfig,
+    /// Whether each local map is built robocentrically (its base moved to the robot after
+    /// every prediction, as [`Robocentric`](crate::Robocentric); robocentric map joining,
+    /// the paper's ref. 34, [`LocalMapsConfig::robocentric`]) and changed back to its
+    /// origin when it is joined. `false`: local maps with a fixed base.
+    pub robocentric: bool,
     /// A local map is full, and joined, once it holds this many features (0: no limit).
     pub max_features: usize,
     /// ... or once the robot travelled this far in it (m, odometry path; 0: no limit).
@@ -56,6 +61,7 @@ impl LocalMapsConfig {
             ekf: EkfConfig::robust(),
             local_shape_constraints: false,
             shape: ShapeConfig::parallel_only(),
+            robocentric: false,
             max_features: 40,
             max_distance: 10.0,
             max_heading_std: 3f64.to_radians(),
@@ -68,6 +74,15 @@ impl LocalMapsConfig {
     #[must_use]
     pub fn parallel() -> Self {
         Self { local_shape_constraints: true, ..Self::robust() }
+    }
+
+    /// [`robust`](Self::robust) with robocentric local maps (robocentric map joining,
+    /// Castellanos et al. 2007, the paper's ref. 34): every local map is kept in the robot's
+    /// frame, so that its updates run with no robot uncertainty; the global map keeps the
+    /// world as its base.
+    #[must_use]
+    pub fn robocentric() -> Self {
+        Self { robocentric: true, ..Self::robust() }
     }
 
     /// Checks every field.
@@ -184,7 +199,12 @@ impl LocalMaps {
         global: &SpMapFilter,
     ) -> Result<SpMapFilter, EstimatorError> {
         let origin = Gaussian { mean: Pose2::IDENTITY, cov: Matrix3::zeros() };
-        let mut local = SpMapFilter::new(&origin, &config.ekf, BasePolicy::World)?;
+        let policy = if config.robocentric {
+            BasePolicy::RobotAfterEveryPrediction
+        } else {
+            BasePolicy::World
+        };
+        let mut local = SpMapFilter::new(&origin, &config.ekf, policy)?;
         local.set_next_id(global.next_id());
         Ok(local)
     }
@@ -220,10 +240,21 @@ impl LocalMaps {
         &self.joins
     }
 
+    /// The robot in the current local map's origin frame, with the covariance of its
+    /// perturbation (through the origin's frame element for a robocentric local map).
+    fn local_robot(&self) -> (Pose2, Matrix3<f64>) {
+        if self.local.policy().moves() {
+            let g = self.local.world_robot();
+            (g.mean, additive_to_perturbation(&g.mean, &g.cov))
+        } else {
+            (self.local.robot_estimate(), self.local.robot_perturbation_covariance())
+        }
+    }
+
     /// Whether the current local map is full.
     fn full(&self) -> bool {
         let c = &self.config;
-        let heading_var = self.local.robot_perturbation_covariance()[(2, 2)];
+        let heading_var = self.local_robot().1[(2, 2)];
         (c.max_features > 0 && self.local.num_features() >= c.max_features)
             || (c.max_distance > 0.0 && self.travelled >= c.max_distance)
             || (c.max_heading_std > 0.0 && heading_var >= c.max_heading_std.powi(2))
@@ -231,14 +262,19 @@ impl LocalMaps {
 
     /// Whether the current local map holds nothing to join: no feature, no motion.
     fn empty(&self) -> bool {
-        self.local.num_features() == 0
-            && self.local.robot_estimate() == Pose2::IDENTITY
-            && self.local.robot_perturbation_covariance().iter().all(|v| *v == 0.0)
+        let (robot, cov) = self.local_robot();
+        self.local.num_features() == 0 && robot == Pose2::IDENTITY && cov.iter().all(|v| *v == 0.0)
     }
 
     /// Joins the current local map into the global map and starts a new one at the robot.
     fn join(&mut self, associator: &dyn Associator) -> Result<JoinReport, EstimatorError> {
-        let report = self.global.join(&self.local, associator, self.config.join_tolerance)?;
+        let report = if self.local.policy().moves() {
+            let mut local = self.local.clone();
+            local.rebase_to_world()?;
+            self.global.join(&local, associator, self.config.join_tolerance)?
+        } else {
+            self.global.join(&self.local, associator, self.config.join_tolerance)?
+        };
         self.local = Self::fresh_local(&self.config, &self.global)?;
         self.travelled = 0.0;
         self.pending = false;
@@ -293,10 +329,9 @@ impl Estimator for LocalMaps {
 
     fn robot(&self) -> Gaussian<Pose2> {
         let (base, pbb) = self.base();
-        let local = self.local.robot_estimate();
+        let (local, plr) = self.local_robot();
         let a = local.j_transfer();
-        let cov =
-            symmetrize3(&(a * pbb * a.transpose() + self.local.robot_perturbation_covariance()));
+        let cov = symmetrize3(&(a * pbb * a.transpose() + plr));
         let mean = base.compose(&local);
         Gaussian { mean, cov: perturbation_to_additive(&mean, &cov) }
     }

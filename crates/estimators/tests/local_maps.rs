@@ -7,7 +7,7 @@ use nalgebra::{DMatrix, DVector};
 use segslam_association::KnownCorrespondences;
 use segslam_estimators::{
     BasePolicy, EkfConfig, Estimator, FeatureId, GlobalEkf, JacobianBlock, LocalMaps,
-    LocalMapsConfig, MeasurementBatch, ShapeConfig, ShapeGates, SpMapFilter,
+    LocalMapsConfig, MeasurementBatch, Robocentric, ShapeConfig, ShapeGates, SpMapFilter,
 };
 use segslam_geometry::nalgebra::{Matrix2, Matrix3, Vector2};
 use segslam_geometry::{FeatureKind, Gaussian, Observation, Pose2, Segment, pairing_constraint};
@@ -373,4 +373,138 @@ fn a_full_local_map_is_joined_at_the_next_scan_from_its_base() {
     assert!(scans_per_map.len() >= 5, "local maps: {scans_per_map:?}");
     let whole = &scans_per_map[..scans_per_map.len() - 1];
     assert!(whole.iter().all(|&n| n >= 4), "every full local map holds its 2 m: {scans_per_map:?}");
+}
+
+/// Points seen from a robot whose heading is known: the robocentric filter is the global one
+/// there, so changing its base back to the world (`rebase_to_world`, what robocentric map
+/// joining does to a local map) must give the global filter's whole state and covariance,
+/// cross terms included, to rounding.
+#[test]
+fn rebasing_a_robocentric_filter_to_the_world_gives_the_global_filter_where_linear() {
+    let start = Gaussian::new(
+        Pose2::new(1.0, -0.5, 0.4),
+        Matrix3::from_diagonal(&[1e-2, 2e-2, 0.0].into()),
+    )
+    .expect("valid");
+    let mut global = GlobalEkf::new(EkfConfig::paper(), &start).expect("ekf");
+    let mut rc = Robocentric::new(EkfConfig::paper(), &start).expect("robocentric");
+    let r = Matrix2::from_diagonal(&[1e-3, 2e-3].into());
+    let q = Matrix3::from_diagonal(&[4e-4, 1e-4, 0.0].into());
+    let landmarks: Vec<Vector2<f64>> = (0..8)
+        .map(|i| Vector2::new(1.0 + 0.7 * f64::from(i), if i % 2 == 0 { 1.5 } else { -1.8 }))
+        .collect();
+    let mut truth = start.mean;
+    for step in 0..12 {
+        if step > 0 {
+            let u = Pose2::new(0.35, 0.03, 0.0);
+            truth = truth.compose(&u);
+            let read = Pose2::new(u.x + 0.01, u.y - 0.004, 0.0);
+            global.predict(&read, &q).expect("predict");
+            rc.predict(&read, &q).expect("predict");
+        }
+        let seen: Vec<Observation> = landmarks
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| (*l - truth.translation()).norm() < 3.0)
+            .map(|(i, l)| {
+                let z = truth.inverse_transform_point(l) + Vector2::new(-0.01, 0.02);
+                Observation::point(&z, &r).expect("valid").with_id(i as u64)
+            })
+            .collect();
+        global.update(&seen, &KnownCorrespondences).expect("update");
+        rc.update(&seen, &KnownCorrespondences).expect("update");
+    }
+    let mut rebased = rc.filter().clone();
+    assert!(rebased.world_frame_estimate().is_some());
+    rebased.rebase_to_world().expect("rebase");
+    let g = global.filter();
+    assert_eq!(rebased.policy(), BasePolicy::World);
+    assert!(rebased.world_frame_estimate().is_none(), "the world frame left the state");
+    assert_eq!(rebased.dim(), g.dim());
+    let dr = (rebased.robot_estimate().to_vector() - g.robot_estimate().to_vector()).amax();
+    assert!(dr < 1e-12, "robot {dr:e}");
+    for (a, b) in rebased.elements().iter().zip(g.elements()) {
+        assert_eq!(a.label, b.label);
+        assert_eq!(a.offset, b.offset);
+        let d = (a.estimate.translation() - b.estimate.translation()).amax();
+        assert!(d < 1e-12, "landmark {:?}: {d:e}", a.label);
+    }
+    let (pa, pb) = (rebased.covariance(), g.covariance());
+    let mut dp: f64 = 0.0;
+    for i in 0..g.dim() {
+        for j in 0..g.dim() {
+            dp = dp.max((pa[(i, j)] - pb[(i, j)]).abs());
+        }
+    }
+    assert!(dp < 1e-12, "covariance {dp:e}");
+    assert!(rebased.rebase_to_world().is_err(), "a world-based filter has no frame to go back to");
+}
+
+/// Robocentric map joining (`LocalMapsConfig::robocentric`) where every model is linear:
+/// the same joined map as the full EKF, as the local maps with a fixed base.
+#[test]
+fn robocentric_map_joining_is_exact_where_the_model_is_linear() {
+    let start = Gaussian::new(Pose2::IDENTITY, Matrix3::from_diagonal(&[1e-2, 1e-2, 0.0].into()))
+        .expect("valid");
+    let config = LocalMapsConfig {
+        ekf: EkfConfig::paper(),
+        max_features: 0,
+        max_distance: 1.2,
+        max_heading_std: 0.0,
+        ..LocalMapsConfig::robocentric()
+    };
+    let mut maps = LocalMaps::new(config, &start).expect("local maps");
+    let mut plain =
+        LocalMaps::new(LocalMapsConfig { robocentric: false, ..config }, &start).expect("plain");
+    let mut ekf = GlobalEkf::new(EkfConfig::paper(), &start).expect("ekf");
+    let r = Matrix2::from_diagonal(&[1e-3, 2e-3].into());
+    let q = Matrix3::from_diagonal(&[4e-4, 1e-4, 0.0].into());
+    let landmarks: Vec<Vector2<f64>> = (0..10)
+        .map(|i| Vector2::new(0.8 * f64::from(i), if i % 2 == 0 { 2.0 } else { -1.5 }))
+        .collect();
+    let mut truth = Pose2::IDENTITY;
+    for step in 0..16 {
+        if step > 0 {
+            let u = Pose2::new(0.4, 0.02 * f64::from(step % 3), 0.0);
+            truth = truth.compose(&u);
+            let read = Pose2::new(u.x + 0.01, u.y - 0.005, 0.0);
+            maps.predict(&read, &q).expect("predict");
+            plain.predict(&read, &q).expect("predict");
+            ekf.predict(&read, &q).expect("predict");
+        }
+        let seen: Vec<Observation> = landmarks
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| (*l - truth.translation()).norm() < 3.0)
+            .map(|(i, l)| {
+                let z = truth.inverse_transform_point(l) + Vector2::new(0.01, -0.02);
+                Observation::point(&z, &r).expect("valid").with_id(i as u64)
+            })
+            .collect();
+        maps.update(&seen, &KnownCorrespondences).expect("update");
+        plain.update(&seen, &KnownCorrespondences).expect("update");
+        ekf.update(&seen, &KnownCorrespondences).expect("update");
+        // Between joins the robot, composed through the robocentric local map, is the one
+        // of the local maps with a fixed base.
+        let (a, b) = (maps.robot(), plain.robot());
+        let dm = (a.mean.to_vector() - b.mean.to_vector()).amax();
+        let dc = (a.cov - b.cov).amax();
+        assert!(dm < 1e-12 && dc < 1e-12, "step {step}: robot {dm:e}, {dc:e}");
+        assert_eq!(maps.joins().len(), plain.joins().len(), "step {step}");
+    }
+    assert_eq!(maps.local().policy(), BasePolicy::RobotAfterEveryPrediction);
+    maps.finish(&KnownCorrespondences).expect("joins the last local map");
+    assert!(maps.joins().len() >= 4, "{} joins", maps.joins().len());
+    let (a, b) = (maps.robot(), ekf.robot());
+    let dm = (a.mean.to_vector() - b.mean.to_vector()).amax();
+    let dc = (a.cov - b.cov).amax();
+    assert!(dm < 1e-12 && dc < 1e-12, "robot: mean {dm:e}, covariance {dc:e}");
+    let (fa, fb) = (maps.features(), ekf.features());
+    assert_eq!(fa.len(), fb.len(), "every landmark mapped once");
+    for f in &fb {
+        let g = fa.iter().find(|g| g.label == f.label).expect("the same landmark");
+        let dm = (g.world_from_feature.translation() - f.world_from_feature.translation()).amax();
+        let dc = (g.world_covariance() - f.world_covariance()).amax();
+        assert!(dm < 1e-12 && dc < 1e-12, "landmark {:?}: {dm:e}, {dc:e}", f.label);
+    }
 }

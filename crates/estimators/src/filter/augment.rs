@@ -101,6 +101,85 @@ impl SpMapFilter {
         Ok(())
     }
 
+    /// The change of base back to the world frame element, for a filter whose base moved
+    /// (the local and robocentric EKFs): every element and the robot become
+    /// `x̂_WE = ⊖x̂_BW ⊕ x̂_BE` with `p'_E = p_E + A_E p_W`, `A_E = −B_E J_{x̂_WE}`; the world
+    /// frame element leaves the state (it is the base now, exact, with zero covariance), and
+    /// the filter keeps its base from then on ([`BasePolicy::World`](super::BasePolicy)).
+    /// Map joining composes a robocentric local map this way (robocentric map joining,
+    /// Castellanos et al. 2007). `P' = T P Tᵀ` without W's rows, as a row and a column pass
+    /// (`O(N²)`). Counted in [`base_changes`](Self::base_changes).
+    ///
+    /// # Errors
+    /// [`EstimatorError::Unsupported`] for the additive state form or a filter with no world
+    /// frame element; [`EstimatorError::Diverged`] for a non-finite result.
+    pub fn rebase_to_world(&mut self) -> Result<(), EstimatorError> {
+        let unsupported = |what: &str| EstimatorError::Unsupported {
+            estimator: "the change of base to the world",
+            what: what.into(),
+        };
+        if self.config.state_form != StateForm::Perturbation {
+            return Err(unsupported("the additive state form"));
+        }
+        let Some(k) = self.elements.iter().position(|e| e.role == ElementRole::Frame) else {
+            return Err(unsupported("a filter whose base never left the world"));
+        };
+        self.sync_upper();
+        self.touch();
+        let n = self.dim();
+        let w = self.elements[k];
+        let wo = w.offset;
+        // A of the robot (offset 0) and of every other element, with the new estimates.
+        let robot = change_of_base(&w.estimate, &self.robot, FeatureKind::Robot);
+        let mut a = vec![(0usize, 3usize, robot.wrt_base)];
+        for (i, el) in self.elements.iter_mut().enumerate() {
+            if i == k {
+                continue;
+            }
+            let bc = change_of_base(&w.estimate, &el.estimate, el.kind);
+            el.estimate = bc.new_from_element;
+            a.push((el.offset, el.kind.dof(), bc.wrt_base));
+        }
+        self.robot = robot.new_from_element;
+        // Rows: P_X· ← P_X· + A_X P_W· (W's rows are left alone by this pass).
+        for &(o, d, ax) in &a {
+            for c in 0..n {
+                let pw = Vector3::new(self.p[(wo, c)], self.p[(wo + 1, c)], self.p[(wo + 2, c)]);
+                let add = ax * pw;
+                for r in 0..d {
+                    self.p[(o + r, c)] += add[r];
+                }
+            }
+        }
+        // Columns: P_·Y ← P_·Y + P_·W A_Yᵀ (W's columns now hold P_XW + A_X P_WW).
+        for &(o, d, ay) in &a {
+            for r in 0..n {
+                let pw = Vector3::new(self.p[(r, wo)], self.p[(r, wo + 1)], self.p[(r, wo + 2)]);
+                let add = ay * pw;
+                for c in 0..d {
+                    self.p[(r, o + c)] += add[c];
+                }
+            }
+        }
+        // W leaves the state.
+        let keep = |i: usize| if i < wo { i } else { i + 3 };
+        let p = Mat::from_fn(n - 3, n - 3, |i, j| self.p[(keep(i), keep(j))]);
+        self.p = p;
+        self.upper_stale = false;
+        self.capacity = n - 3;
+        self.elements.remove(k);
+        for e in &mut self.elements {
+            if e.offset > wo {
+                e.offset -= 3;
+            }
+        }
+        self.num_frames -= 1;
+        self.policy = super::BasePolicy::World;
+        self.symmetrize();
+        self.base_changes += 1;
+        self.check_finite("change of base to the world", 0..n - 3)
+    }
+
     /// The stochastic change of base to the robot (paper Eq. 29, generalised to every
     /// element): each element becomes `x̂_B'E = ⊖x̂_BR ⊕ x̂_BE` with
     /// `p'_E = p_E + A_E p_R`, `A_E = −B_E J_{x̂_B'E}` (perturbations), or

@@ -91,5 +91,19 @@ pub fn builtin_registrations() -> Vec<Registration> {
                 Ok(Box::new(LocalMaps::new(*c, ctx.initial)?.named(ctx.name)))
             },
         ),
+        Registration::new(
+            "robocentric-maps",
+            "robocentric map joining: local-maps with every local map built robocentrically \
+             and changed back to its origin to be joined (the paper's ref. 34)",
+            Capabilities::SPMAP_EKF.with_deferred_work(),
+            Params::new(LocalMapsConfig::robocentric()).variant_with(
+                "parallel",
+                LocalMapsConfig { local_shape_constraints: true, ..LocalMapsConfig::robocentric() },
+                Capabilities::SPMAP_EKF.with_shape_constraints().with_deferred_work(),
+            ),
+            |c: &LocalMapsConfig, ctx: &BuildContext<'_>| {
+                Ok(Box::new(LocalMaps::new(*c, ctx.initial)?.named(ctx.name)))
+            },
+        ),
     ]
 }
