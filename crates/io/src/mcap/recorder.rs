@@ -96,7 +96,7 @@ fn log_time(t: f64, what: &str) -> Result<u64, IoError> {
     Ok(ns as u64)
 }
 
-/// The channels of one topic: the id and the schema name.
+/// The channel registered for one topic (its id in the MCAP file).
 #[derive(Debug, Clone, Copy)]
 struct Channel {
     id: u16,
