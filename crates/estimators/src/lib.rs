@@ -158,6 +158,7 @@ macro_rules! spmap_filter_methods {
     };
 }
 
+mod chain;
 pub mod checks;
 mod config;
 mod dead_reckoning;
@@ -177,6 +178,7 @@ mod robocentric;
 pub mod shape;
 mod shape_ekf;
 
+pub use chain::{ChainLinearization, linearize_chain_pairing};
 pub use config::{
     EkfConfig, RelationChoice, ShapeConfig, ShapeEkfConfig, ShapeRelation, StateForm,
 };
