@@ -4,7 +4,10 @@
 //! `ekf/memory_floor/<state_dim>` is one plain pass over the same covariance triangle
 //! (every element of the lower triangle read and written once, column by column), the
 //! memory traffic no update of a dense covariance can avoid. `ekf/predict/<state_dim>` is
-//! the prediction (`O(N)`).
+//! the prediction (`O(N)`). `ekf/join/<state_dim>` is one map joining
+//! ([`SpMapFilter::join`], `local-maps`' step at a full local map): a local map of 40
+//! point landmarks, 20 of them already in the global map (paired by id and fused), composed
+//! into a global map of that state dimension (`O(N²)`), associated and fused.
 //!
 //! ```text
 //! cargo bench -p segslam-benches --bench ekf -- --warm-up-time 1 --measurement-time 3
@@ -12,10 +15,10 @@
 
 use std::hint::black_box;
 
-use criterion::{BenchmarkId, criterion_main};
+use criterion::{BatchSize, BenchmarkId, criterion_main};
 use nalgebra::Matrix3;
 use segslam_association::KnownCorrespondences;
-use segslam_estimators::{EkfConfig, Estimator, GlobalEkf, RangeBearing};
+use segslam_estimators::{BasePolicy, EkfConfig, Estimator, GlobalEkf, RangeBearing, SpMapFilter};
 use segslam_geometry::{Gaussian, Observation, Pose2};
 
 /// Observations per step (the issue's whole run has about 14).
@@ -40,6 +43,24 @@ fn mapped(landmarks: usize, sensor: &RangeBearing) -> GlobalEkf {
         ekf.update(chunk, &KnownCorrespondences).expect("map");
     }
     ekf
+}
+
+/// A local map started at the global robot: 20 landmarks of the global map (every
+/// `landmarks / 20`-th) and 20 new ones (ids from `landmarks`), seen from its base.
+fn local_map(landmarks: usize, sensor: &RangeBearing, global: &SpMapFilter) -> SpMapFilter {
+    let origin = Gaussian::new(Pose2::IDENTITY, Matrix3::zeros()).expect("valid");
+    let mut local = SpMapFilter::new(&origin, &EkfConfig::range_bearing_known(), BasePolicy::World)
+        .expect("local");
+    local.set_next_id(global.next_id());
+    let old = (0..20).map(|k| reading(sensor, k * landmarks / 20, landmarks));
+    let new = (0..20).map(|k| {
+        let mut o = reading(sensor, k, 20);
+        o.id = Some((landmarks + k) as u64);
+        o
+    });
+    let seen: Vec<Observation> = old.chain(new).collect();
+    local.update(&seen, &KnownCorrespondences).expect("local map");
+    local
 }
 
 fn benches() {
@@ -75,6 +96,21 @@ fn benches() {
                 }
                 black_box(&mut p);
             });
+        });
+        group.finish();
+        let global = ekf.filter().clone();
+        let local = local_map(landmarks, &sensor, &global);
+        let mut group = c.benchmark_group("ekf/join");
+        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter_batched(
+                || global.clone(),
+                |mut g| {
+                    let r = g.join(black_box(&local), &KnownCorrespondences, 1e-9).expect("join");
+                    assert_eq!(r.fused.len(), 20);
+                    g
+                },
+                BatchSize::LargeInput,
+            );
         });
         group.finish();
         assert_eq!(dim, 3 + 2 * landmarks, "state dimension {dim} for {n}");

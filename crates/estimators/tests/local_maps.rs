@@ -508,3 +508,38 @@ fn robocentric_map_joining_is_exact_where_the_model_is_linear() {
         assert!(dm < 1e-12 && dc < 1e-12, "landmark {:?}: {dm:e}, {dc:e}", f.label);
     }
 }
+
+/// Removing several features at once (what a join does with its fused copies) is removing
+/// them one by one: the same elements, offsets and covariance; an unknown id removes nothing.
+#[test]
+fn removing_many_features_at_once_is_removing_them_one_by_one() {
+    let start = Gaussian::new(Pose2::IDENTITY, Matrix3::from_diagonal(&[1e-2, 1e-2, 1e-3].into()))
+        .expect("valid");
+    let mut f = SpMapFilter::new(&start, &EkfConfig::paper(), BasePolicy::World).expect("filter");
+    let r = Matrix2::from_diagonal(&[1e-3, 2e-3].into());
+    let q = Matrix3::from_diagonal(&[4e-4, 1e-4, 1e-4].into());
+    let mut ids = Vec::new();
+    for k in 0..8 {
+        f.predict(&Pose2::new(0.3, 0.0, 0.05), &q).expect("predict");
+        let z = Vector2::new(1.0 + 0.3 * f64::from(k), if k % 2 == 0 { 1.0 } else { -1.0 });
+        ids.push(f.augment(&Observation::point(&z, &r).expect("valid")).expect("add"));
+    }
+    let gone = [ids[6], ids[1], ids[3], ids[1]];
+    let mut one = f.clone();
+    for id in [ids[1], ids[3], ids[6]] {
+        one.remove(id).expect("remove");
+    }
+    let mut many = f.clone();
+    many.remove_many(&gone).expect("remove many");
+    assert_eq!(many.dim(), f.dim() - 6);
+    assert_eq!(many.elements(), one.elements());
+    let (a, b) = (many.covariance(), one.covariance());
+    for i in 0..many.dim() {
+        for j in 0..many.dim() {
+            assert_eq!(a[(i, j)].to_bits(), b[(i, j)].to_bits(), "({i}, {j})");
+        }
+    }
+    let before = many.clone();
+    assert!(many.remove_many(&[ids[0], FeatureId(999)]).is_err());
+    assert_eq!(many.elements(), before.elements(), "nothing removed on an unknown id");
+}

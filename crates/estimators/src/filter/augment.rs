@@ -82,22 +82,47 @@ impl SpMapFilter {
     /// # Errors
     /// [`EstimatorError::UnknownFeature`] if no feature has this id.
     pub fn remove(&mut self, id: FeatureId) -> Result<(), EstimatorError> {
-        let Some(k) = self.elements.iter().position(|e| e.id == id && e.is_feature()) else {
-            return Err(EstimatorError::UnknownFeature(id));
-        };
-        let el = self.elements.remove(k);
-        let (o, d, n) = (el.offset, el.kind.dof(), self.dim());
-        let keep = |i: usize| if i < o { i } else { i + d };
-        self.touch();
-        let p = Mat::from_fn(n - d, n - d, |i, j| self.get(keep(i), keep(j)));
-        self.p = p;
-        self.upper_stale = false;
-        self.capacity = n - d;
-        for e in &mut self.elements {
-            if e.offset > o {
-                e.offset -= d;
+        self.remove_many(&[id])
+    }
+
+    /// Removes several map features at once (marginalisation), in one `O(N²)` compaction of
+    /// the covariance rather than one per feature (map joining removes every fused copy).
+    /// Repeated ids count once.
+    ///
+    /// # Errors
+    /// [`EstimatorError::UnknownFeature`] for the first id that is no feature; nothing is
+    /// removed then.
+    pub fn remove_many(&mut self, ids: &[FeatureId]) -> Result<(), EstimatorError> {
+        let mut gone = vec![false; self.elements.len()];
+        for id in ids {
+            let Some(k) = self.elements.iter().position(|e| e.id == *id && e.is_feature()) else {
+                return Err(EstimatorError::UnknownFeature(*id));
+            };
+            gone[k] = true;
+        }
+        if !gone.iter().any(|g| *g) {
+            return Ok(());
+        }
+        // The rows kept, in order, and every kept element's new offset.
+        let n = self.dim();
+        let mut keep: Vec<usize> = (0..3).collect();
+        let mut kept = Vec::with_capacity(self.elements.len());
+        for (el, g) in self.elements.iter().zip(&gone) {
+            if !*g {
+                let mut e = *el;
+                e.offset = keep.len();
+                keep.extend(el.offset..el.offset + el.kind.dof());
+                kept.push(e);
             }
         }
+        self.touch();
+        let m = keep.len();
+        let p = Mat::from_fn(m, m, |i, j| self.get(keep[i], keep[j]));
+        self.p = p;
+        self.upper_stale = false;
+        self.capacity = m;
+        self.elements = kept;
+        debug_assert!(m < n);
         Ok(())
     }
 

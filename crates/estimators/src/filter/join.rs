@@ -287,12 +287,8 @@ impl SpMapFilter {
             }
             ids.push((ee.id, ff.id));
         }
-        let mut gone: Vec<FeatureId> = pairs.iter().map(|&(e, _)| self.elements[e].id).collect();
-        gone.sort_unstable();
-        gone.dedup();
-        for id in gone.into_iter().rev() {
-            self.remove(id)?;
-        }
+        let gone: Vec<FeatureId> = pairs.iter().map(|&(e, _)| self.elements[e].id).collect();
+        self.remove_many(&gone)?;
         Ok(Fusion { pairs: ids, rows_applied: applied, rows_dropped: dropped })
     }
 
