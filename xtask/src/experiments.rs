@@ -631,20 +631,27 @@ mod tests {
         assert_eq!(log.resolve(9, 25), 9);
     }
 
-    /// With map joining the observations of the return pair with local features; the loop
-    /// counts as closed through the joins that fused them into the old walls.
+    /// With map joining (plain and robocentric) the observations of the return pair with
+    /// local features; the loop counts as closed through the joins that fused them into the
+    /// old walls.
     #[test]
     fn a_short_simulated_loop_closes_with_local_maps() {
-        let dir = std::env::temp_dir().join(format!("segslam-exp-lm-{}", std::process::id()));
         let config = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../fixtures/configs/simulator-model-noise.toml");
-        let mut a = quiet(RunArgs::sim("loop"), "local-maps", Some(&config));
-        a.seed = Some(3);
-        let row = one_run(&a, &Registry::builtin(), "loop", &dir, false).expect("runs");
-        assert_eq!(row.closures.len(), 1, "{:?}", row.closures);
-        let c = &row.closures[0];
-        assert!(c.closed, "{c:?}");
-        assert!(c.old_pairings >= MIN_OLD_PAIRINGS && c.mismatched == Some(0), "{c:?}");
-        let _ = std::fs::remove_dir_all(&dir);
+        for estimator in ["local-maps", "robocentric-maps"] {
+            let dir = std::env::temp_dir()
+                .join(format!("segslam-exp-{estimator}-{}", std::process::id()));
+            let mut a = quiet(RunArgs::sim("loop"), estimator, Some(&config));
+            a.seed = Some(3);
+            let row = one_run(&a, &Registry::builtin(), "loop", &dir, false).expect("runs");
+            assert_eq!(row.closures.len(), 1, "{estimator}: {:?}", row.closures);
+            let c = &row.closures[0];
+            assert!(c.closed, "{estimator}: {c:?}");
+            assert!(
+                c.old_pairings >= MIN_OLD_PAIRINGS && c.mismatched == Some(0),
+                "{estimator}: {c:?}"
+            );
+            let _ = std::fs::remove_dir_all(&dir);
+        }
     }
 }
