@@ -406,25 +406,7 @@ impl CompatibilityModel for JoinView<'_> {
         else {
             return true;
         };
-        let config = &self.filter.config;
-        let mut margin = config.segment_overlap_margin;
-        if config.segment_overlap_sigmas > 0.0 {
-            let u = map.direction();
-            let t = self.base.translation();
-            let var = seen
-                .endpoints()
-                .iter()
-                .map(|q| {
-                    let lever = q - t;
-                    let j = Vector3::new(u.x, u.y, u.x * -lever.y + u.y * lever.x);
-                    (j.transpose() * self.base_cov * j)[(0, 0)]
-                })
-                .fold(0.0f64, f64::max);
-            if var.is_finite() {
-                margin += config.segment_overlap_sigmas * var.max(0.0).sqrt();
-            }
-        }
-        map.overlaps(&seen, margin)
+        super::view::overlap_gate(&self.filter.config, &map, &seen, &self.base, &self.base_cov)
     }
 
     fn known_feature(&self, observation: usize) -> Option<usize> {

@@ -3,15 +3,46 @@
 
 use nalgebra::{Matrix3, Vector3};
 use segslam_association::{CompatibilityModel, Hypothesis, Innovation, Pairing};
-use segslam_geometry::{FeatureKind, Observation, Segment};
+use segslam_geometry::{FeatureKind, Observation, Pose2, Segment};
 
 use super::SpMapFilter;
-use crate::EstimatorError;
 use crate::measurement::MeasurementLinearization;
+use crate::{EkfConfig, EstimatorError};
 
 /// Width of the point distance gate in bounding standard deviations (see
 /// [`View::geometric_gate`]).
 const POINT_GATE_SIGMAS: f64 = 10.0;
+
+/// Whether segment `seen` overlaps `map` within `segment_overlap_margin +
+/// segment_overlap_sigmas · σ`, `σ` the largest standard deviation along `map` of an
+/// endpoint of `seen` due to the uncertainty `cov` (additive) of the frame `origin` it was
+/// seen from: the robot for a scan, the local map's base for a join.
+pub(super) fn overlap_gate(
+    config: &EkfConfig,
+    map: &Segment,
+    seen: &Segment,
+    origin: &Pose2,
+    cov: &Matrix3<f64>,
+) -> bool {
+    let mut margin = config.segment_overlap_margin;
+    if config.segment_overlap_sigmas > 0.0 {
+        let u = map.direction();
+        let t = origin.translation();
+        let var = seen
+            .endpoints()
+            .iter()
+            .map(|q| {
+                let lever = q - t;
+                let j = Vector3::new(u.x, u.y, u.x * -lever.y + u.y * lever.x);
+                (j.transpose() * cov * j)[(0, 0)]
+            })
+            .fold(0.0f64, f64::max);
+        if var.is_finite() {
+            margin += config.segment_overlap_sigmas * var.max(0.0).sqrt();
+        }
+    }
+    map.overlaps(seen, margin)
+}
 
 /// Checks that a hypothesis fits `n` observations and `m` features.
 pub(super) fn check_hypothesis(hyp: &Hypothesis, n: usize, m: usize) -> Result<(), EstimatorError> {
@@ -119,26 +150,7 @@ impl CompatibilityModel for View<'_> {
             return true;
         };
         let robot = &self.filter.robot;
-        let seen = seen.in_frame(robot);
-        let config = &self.filter.config;
-        let mut margin = config.segment_overlap_margin;
-        if config.segment_overlap_sigmas > 0.0 {
-            let u = map.direction();
-            let t = robot.translation();
-            let var = seen
-                .endpoints()
-                .iter()
-                .map(|q| {
-                    let lever = q - t;
-                    let j = Vector3::new(u.x, u.y, u.x * -lever.y + u.y * lever.x);
-                    (j.transpose() * self.robot_cov * j)[(0, 0)]
-                })
-                .fold(0.0f64, f64::max);
-            if var.is_finite() {
-                margin += config.segment_overlap_sigmas * var.max(0.0).sqrt();
-            }
-        }
-        map.overlaps(&seen, margin)
+        overlap_gate(&self.filter.config, &map, &seen.in_frame(robot), robot, &self.robot_cov)
     }
 
     fn known_feature(&self, observation: usize) -> Option<usize> {
