@@ -12,35 +12,29 @@ use segslam_estimators::{
 use segslam_geometry::nalgebra::{Matrix2, Matrix3, Vector2};
 use segslam_geometry::{FeatureKind, Gaussian, Observation, Pose2, Segment, pairing_constraint};
 
-/// Points seen from a robot whose heading is known exactly: every model is linear, and
-/// joining local maps gives the full EKF's estimate to rounding.
-#[test]
-fn joining_is_exact_where_the_model_is_linear() {
+/// One step of a run: the odometry reading (none at the first step) and the observations.
+type Step = (Option<Pose2>, Vec<Observation>);
+
+/// The linear case of the joining tests: points seen from a robot whose heading is known
+/// exactly (every model linear), 16 steps of noisy odometry. Returns the start, the odometry
+/// noise and, per step, the odometry reading (none at the first) and the observations (ids
+/// are the landmarks').
+fn linear_points_run() -> (Gaussian<Pose2>, Matrix3<f64>, Vec<Step>) {
     let start = Gaussian::new(Pose2::IDENTITY, Matrix3::from_diagonal(&[1e-2, 1e-2, 0.0].into()))
         .expect("valid");
-    let config = LocalMapsConfig {
-        ekf: EkfConfig::paper(),
-        max_features: 0,
-        max_distance: 1.2,
-        max_heading_std: 0.0,
-        ..LocalMapsConfig::robust()
-    };
-    let mut maps = LocalMaps::new(config, &start).expect("local maps");
-    let mut ekf = GlobalEkf::new(EkfConfig::paper(), &start).expect("ekf");
     let r = Matrix2::from_diagonal(&[1e-3, 2e-3].into());
     let q = Matrix3::from_diagonal(&[4e-4, 1e-4, 0.0].into());
     let landmarks: Vec<Vector2<f64>> = (0..10)
         .map(|i| Vector2::new(0.8 * f64::from(i), if i % 2 == 0 { 2.0 } else { -1.5 }))
         .collect();
     let mut truth = Pose2::IDENTITY;
+    let mut steps = Vec::new();
     for step in 0..16 {
-        if step > 0 {
+        let read = (step > 0).then(|| {
             let u = Pose2::new(0.4, 0.02 * f64::from(step % 3), 0.0);
             truth = truth.compose(&u);
-            let read = Pose2::new(u.x + 0.01, u.y - 0.005, 0.0);
-            maps.predict(&read, &q).expect("predict");
-            ekf.predict(&read, &q).expect("predict");
-        }
+            Pose2::new(u.x + 0.01, u.y - 0.005, 0.0)
+        });
         let seen: Vec<Observation> = landmarks
             .iter()
             .enumerate()
@@ -50,12 +44,25 @@ fn joining_is_exact_where_the_model_is_linear() {
                 Observation::point(&z, &r).expect("valid").with_id(i as u64)
             })
             .collect();
-        maps.update(&seen, &KnownCorrespondences).expect("update");
-        ekf.update(&seen, &KnownCorrespondences).expect("update");
+        steps.push((read, seen));
     }
-    maps.finish(&KnownCorrespondences).expect("joins the last local map");
-    assert!(maps.joins().len() >= 4, "{} joins", maps.joins().len());
-    assert!(maps.joins().iter().map(|j| j.fused.len()).sum::<usize>() > 5, "fusions happened");
+    (start, q, steps)
+}
+
+/// The local-map configuration of the linear case: a local map full every 1.2 m.
+fn linear_points_config(base: LocalMapsConfig) -> LocalMapsConfig {
+    LocalMapsConfig {
+        ekf: EkfConfig::paper(),
+        max_features: 0,
+        max_distance: 1.2,
+        max_heading_std: 0.0,
+        ..base
+    }
+}
+
+/// The joined map is the full EKF's to rounding: the robot and every landmark, estimate and
+/// covariance.
+fn assert_same_as_the_full_ekf(maps: &LocalMaps, ekf: &GlobalEkf) {
     let (a, b) = (maps.robot(), ekf.robot());
     let dm = (a.mean.to_vector() - b.mean.to_vector()).amax();
     let dc = (a.cov - b.cov).amax();
@@ -68,6 +75,28 @@ fn joining_is_exact_where_the_model_is_linear() {
         let dc = (g.world_covariance() - f.world_covariance()).amax();
         assert!(dm < 1e-12 && dc < 1e-12, "landmark {:?}: {dm:e}, {dc:e}", f.label);
     }
+}
+
+/// Points seen from a robot whose heading is known exactly: every model is linear, and
+/// joining local maps gives the full EKF's estimate to rounding.
+#[test]
+fn joining_is_exact_where_the_model_is_linear() {
+    let (start, q, steps) = linear_points_run();
+    let config = linear_points_config(LocalMapsConfig::robust());
+    let mut maps = LocalMaps::new(config, &start).expect("local maps");
+    let mut ekf = GlobalEkf::new(EkfConfig::paper(), &start).expect("ekf");
+    for (read, seen) in &steps {
+        if let Some(read) = read {
+            maps.predict(read, &q).expect("predict");
+            ekf.predict(read, &q).expect("predict");
+        }
+        maps.update(seen, &KnownCorrespondences).expect("update");
+        ekf.update(seen, &KnownCorrespondences).expect("update");
+    }
+    maps.finish(&KnownCorrespondences).expect("joins the last local map");
+    assert!(maps.joins().len() >= 4, "{} joins", maps.joins().len());
+    assert!(maps.joins().iter().map(|j| j.fused.len()).sum::<usize>() > 5, "fusions happened");
+    assert_same_as_the_full_ekf(&maps, &ekf);
     assert!(maps.covariance_health().healthy);
 }
 
@@ -444,46 +473,21 @@ fn rebasing_a_robocentric_filter_to_the_world_gives_the_global_filter_where_line
 /// the same joined map as the full EKF, as the local maps with a fixed base.
 #[test]
 fn robocentric_map_joining_is_exact_where_the_model_is_linear() {
-    let start = Gaussian::new(Pose2::IDENTITY, Matrix3::from_diagonal(&[1e-2, 1e-2, 0.0].into()))
-        .expect("valid");
-    let config = LocalMapsConfig {
-        ekf: EkfConfig::paper(),
-        max_features: 0,
-        max_distance: 1.2,
-        max_heading_std: 0.0,
-        ..LocalMapsConfig::robocentric()
-    };
+    let (start, q, steps) = linear_points_run();
+    let config = linear_points_config(LocalMapsConfig::robocentric());
     let mut maps = LocalMaps::new(config, &start).expect("local maps");
     let mut plain =
         LocalMaps::new(LocalMapsConfig { robocentric: false, ..config }, &start).expect("plain");
     let mut ekf = GlobalEkf::new(EkfConfig::paper(), &start).expect("ekf");
-    let r = Matrix2::from_diagonal(&[1e-3, 2e-3].into());
-    let q = Matrix3::from_diagonal(&[4e-4, 1e-4, 0.0].into());
-    let landmarks: Vec<Vector2<f64>> = (0..10)
-        .map(|i| Vector2::new(0.8 * f64::from(i), if i % 2 == 0 { 2.0 } else { -1.5 }))
-        .collect();
-    let mut truth = Pose2::IDENTITY;
-    for step in 0..16 {
-        if step > 0 {
-            let u = Pose2::new(0.4, 0.02 * f64::from(step % 3), 0.0);
-            truth = truth.compose(&u);
-            let read = Pose2::new(u.x + 0.01, u.y - 0.005, 0.0);
-            maps.predict(&read, &q).expect("predict");
-            plain.predict(&read, &q).expect("predict");
-            ekf.predict(&read, &q).expect("predict");
+    for (step, (read, seen)) in steps.iter().enumerate() {
+        if let Some(read) = read {
+            maps.predict(read, &q).expect("predict");
+            plain.predict(read, &q).expect("predict");
+            ekf.predict(read, &q).expect("predict");
         }
-        let seen: Vec<Observation> = landmarks
-            .iter()
-            .enumerate()
-            .filter(|(_, l)| (*l - truth.translation()).norm() < 3.0)
-            .map(|(i, l)| {
-                let z = truth.inverse_transform_point(l) + Vector2::new(0.01, -0.02);
-                Observation::point(&z, &r).expect("valid").with_id(i as u64)
-            })
-            .collect();
-        maps.update(&seen, &KnownCorrespondences).expect("update");
-        plain.update(&seen, &KnownCorrespondences).expect("update");
-        ekf.update(&seen, &KnownCorrespondences).expect("update");
+        maps.update(seen, &KnownCorrespondences).expect("update");
+        plain.update(seen, &KnownCorrespondences).expect("update");
+        ekf.update(seen, &KnownCorrespondences).expect("update");
         // Between joins the robot, composed through the robocentric local map, is the one
         // of the local maps with a fixed base.
         let (a, b) = (maps.robot(), plain.robot());
@@ -495,18 +499,7 @@ fn robocentric_map_joining_is_exact_where_the_model_is_linear() {
     assert_eq!(maps.local().policy(), BasePolicy::RobotAfterEveryPrediction);
     maps.finish(&KnownCorrespondences).expect("joins the last local map");
     assert!(maps.joins().len() >= 4, "{} joins", maps.joins().len());
-    let (a, b) = (maps.robot(), ekf.robot());
-    let dm = (a.mean.to_vector() - b.mean.to_vector()).amax();
-    let dc = (a.cov - b.cov).amax();
-    assert!(dm < 1e-12 && dc < 1e-12, "robot: mean {dm:e}, covariance {dc:e}");
-    let (fa, fb) = (maps.features(), ekf.features());
-    assert_eq!(fa.len(), fb.len(), "every landmark mapped once");
-    for f in &fb {
-        let g = fa.iter().find(|g| g.label == f.label).expect("the same landmark");
-        let dm = (g.world_from_feature.translation() - f.world_from_feature.translation()).amax();
-        let dc = (g.world_covariance() - f.world_covariance()).amax();
-        assert!(dm < 1e-12 && dc < 1e-12, "landmark {:?}: {dm:e}, {dc:e}", f.label);
-    }
+    assert_same_as_the_full_ekf(&maps, &ekf);
 }
 
 /// Removing several features at once (what a join does with its fused copies) is removing
