@@ -34,7 +34,7 @@ use clap::{Args, Subcommand};
 use segslam_eval::loops::{RevisitConfig, closure_error, find_revisits, path_lengths};
 use segslam_eval::nees::MonteCarloNees;
 use segslam_geometry::Pose2;
-use segslam_pipeline::{Registry, StepHook, StepView};
+use segslam_pipeline::{FinishView, Registry, StepHook, StepView};
 use serde::Serialize;
 
 mod corridor;
@@ -159,6 +159,14 @@ impl StepHook for PairingLog {
         self.paired.push(ids);
         Ok(())
     }
+
+    /// The fusions of the last join (map joining's `finish()`), at the last step.
+    fn on_finish(&mut self, view: &FinishView<'_>) -> Result<(), String> {
+        for (from, into) in &view.report.fused {
+            self.fused_into.insert(from.0, (into.0, view.last_step));
+        }
+        Ok(())
+    }
 }
 
 /// One loop closure of one run.
@@ -221,7 +229,12 @@ fn closures(finished: &Finished, log: &PairingLog, labelled: bool) -> Result<Vec
     else {
         return Ok(Vec::new());
     };
-    let estimate: Vec<Pose2> = records.iter().map(|r| r.robot).collect();
+    // The estimate at each step; at the last, the one after `finish()` (map joining: a
+    // loop closed by the join of the last local map is judged with that join done).
+    let mut estimate: Vec<Pose2> = records.iter().map(|r| r.robot).collect();
+    if let (Some(last), Some(end)) = (estimate.last_mut(), finished.final_robot) {
+        *last = end;
+    }
     let config = RevisitConfig::default();
     let s = path_lengths(&reference);
     let mut out = Vec::new();
@@ -618,6 +631,50 @@ mod tests {
         expected.association = AssociatorConfig::Known;
         expected.estimator = EstimatorConfig::new("ekf", &EkfConfig::robust()).expect("serialises");
         assert_eq!(config, expected);
+    }
+
+    /// The wide-gates configuration is the simulator preset but for JCBB's two
+    /// confidences.
+    #[test]
+    fn the_wide_gates_fixture_is_the_simulator_preset_but_for_the_gates() {
+        use segslam_association::{AssociatorConfig, JcbbConfig};
+        use segslam_estimators::{EkfConfig, EstimatorConfig};
+        use segslam_pipeline::RunConfig;
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../fixtures/configs/simulator-wide-gates.toml");
+        let text = std::fs::read_to_string(&path).expect("the fixture is committed");
+        let config = RunConfig::from_toml(&text).expect("valid");
+        let mut jcbb = JcbbConfig::paper();
+        jcbb.gating.confidence = 0.999;
+        jcbb.joint_confidence = 0.999;
+        let mut expected = RunConfig::simulator();
+        expected.association = AssociatorConfig::Jcbb(jcbb);
+        expected.estimator = EstimatorConfig::new("ekf", &EkfConfig::robust()).expect("serialises");
+        assert_eq!(config, expected);
+    }
+
+    /// A loop closed by the join of the last local map, in `finish()`, is credited: the
+    /// hook records that join's fusions at the last step.
+    #[test]
+    fn the_last_join_is_logged_at_the_last_step() {
+        use segslam_estimators::{EkfConfig, Estimator, GlobalEkf, UpdateReport};
+        use segslam_geometry::Gaussian;
+        use segslam_pipeline::FinishView;
+        let ekf = GlobalEkf::new(
+            EkfConfig::robust(),
+            &Gaussian::new(Pose2::IDENTITY, nalgebra::Matrix3::identity()).expect("valid"),
+        )
+        .expect("ekf");
+        let report = UpdateReport {
+            fused: vec![(segslam_estimators::FeatureId(7), segslam_estimators::FeatureId(3))],
+            base_changed: true,
+            ..UpdateReport::default()
+        };
+        let mut log = PairingLog::default();
+        let view = FinishView { last_step: 41, report: &report, estimator: &ekf as &dyn Estimator };
+        log.on_finish(&view).expect("logs");
+        assert_eq!(log.resolve(7, 40), 7, "not before the last step");
+        assert_eq!(log.resolve(7, 41), 3);
     }
 
     #[test]

@@ -146,6 +146,15 @@ pub trait Associator {
     /// # Errors
     /// [`AssociationError::Model`] when the model breaks the contract.
     fn associate(&self, model: &dyn CompatibilityModel) -> Result<Hypothesis, AssociationError>;
+
+    /// Whether the associator refuses pairings by a statistical test (a gate), so that an
+    /// observation it left unpaired may still be a re-observation of a mapped feature, with an
+    /// innovation just beyond the gate. Estimators use it to decide whether a second look at
+    /// a scan of which nothing paired makes sense. Defaults to `true`; known
+    /// correspondences say `false` (what they leave unpaired is new).
+    fn gates(&self) -> bool {
+        true
+    }
 }
 
 /// Known correspondences: each observation pairs with
@@ -156,6 +165,11 @@ pub struct KnownCorrespondences;
 impl Associator for KnownCorrespondences {
     fn name(&self) -> &'static str {
         "known"
+    }
+
+    /// No test: what is unpaired is new.
+    fn gates(&self) -> bool {
+        false
     }
 
     fn associate(&self, model: &dyn CompatibilityModel) -> Result<Hypothesis, AssociationError> {

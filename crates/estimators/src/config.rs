@@ -58,6 +58,17 @@ pub struct EkfConfig {
     /// observation is added (the paper, Eq. 13).
     #[serde(with = "none_or_number")]
     pub new_feature_confidence: Option<f64>,
+    /// The duplicate guard also on a scan of which the associator paired nothing (most
+    /// often a robot 2-3 σ off, every innovation just above the associator's gate): each
+    /// observation compatible at `new_feature_confidence` with exactly one map feature is
+    /// paired with it if they are jointly compatible at that confidence (a recovery), and
+    /// otherwise what is compatible is ignored, not mapped a second time. `false`: such a
+    /// scan's observations are all added (the rule before; `true` by default). No effect
+    /// without the guard (the paper's rule). Measured in `docs/results.md` ("Local map joining"):
+    /// better on the simulated worlds for every estimator; on scans 8x sparser `ekf-shape`
+    /// keeps its heading less well with it (`tests/end_to_end.rs`), since its constraints
+    /// to the old walls gave the copies' heading information back.
+    pub guard_unpaired_scans: bool,
     /// Model noise of segments, `[σ_y (m), σ_θ (rad)]`, added to every observed segment's
     /// covariance (`R ← R + diag(σ_y², σ_θ²)`): a map segment is a straight line and a real
     /// wall is not quite, so an observation of part of it disagrees with the map by more than
@@ -84,6 +95,7 @@ impl EkfConfig {
             recenter_distance: Some(1.0),
             min_new_segment_length: 0.0,
             new_feature_confidence: None,
+            guard_unpaired_scans: true,
             segment_model_noise: [0.0, 0.0],
         }
     }

@@ -214,13 +214,16 @@ pub trait Estimator {
 
     /// Called once at the end of a run, for estimators that defer work (e.g. joining the
     /// last local map, which associates its features with the global map through
-    /// `associator`, the run's). Calling it again does nothing more. Defaults to nothing.
+    /// `associator`, the run's). Calling it again does nothing more. Returns what the
+    /// deferred work did, as an update would report it (for a join: the features
+    /// [`fused`](UpdateReport::fused) and `base_changed`), so that a run's evaluation can
+    /// credit a loop closed by the last join. Defaults to nothing (an empty report).
     ///
     /// # Errors
     /// Whatever the deferred work reports.
-    fn finish(&mut self, associator: &dyn Associator) -> Result<(), EstimatorError> {
+    fn finish(&mut self, associator: &dyn Associator) -> Result<UpdateReport, EstimatorError> {
         let _ = associator;
-        Ok(())
+        Ok(UpdateReport::default())
     }
 
     /// The health of the estimator's whole state covariance (symmetry, smallest eigenvalue,

@@ -374,12 +374,15 @@ impl Estimator for LocalMaps {
         self.global.remove(id)
     }
 
-    /// Joins the last local map (nothing if it holds nothing).
-    fn finish(&mut self, associator: &dyn Associator) -> Result<(), EstimatorError> {
+    /// Joins the last local map (nothing if it holds nothing, or if a join already left
+    /// it empty): the report's `fused` holds the local features merged into global ones.
+    fn finish(&mut self, associator: &dyn Associator) -> Result<UpdateReport, EstimatorError> {
+        let mut report = UpdateReport::default();
         if !self.empty() {
-            self.join(associator)?;
+            report.fused = self.join(associator)?.fused;
+            report.base_changed = true;
         }
-        Ok(())
+        Ok(report)
     }
 
     /// The health of the joint covariance of the global and the local map (independent:

@@ -11,7 +11,10 @@
 //! `cargo test --workspace --test end_to_end -- --nocapture` prints the numbers.
 
 use segslam_association::{Associator, Jcbb, JcbbConfig};
-use segslam_estimators::{CovarianceHealth, EstimatorConfig, FeatureId, MapFeature, UpdateReport};
+use segslam_estimators::{
+    CovarianceHealth, EkfConfig, EstimatorConfig, FeatureId, MapFeature, ShapeConfig,
+    ShapeEkfConfig, UpdateReport,
+};
 use segslam_eval::nees::{anees_band, heading_nees};
 use segslam_extraction::{ExtractionConfig, Extractor};
 use segslam_geometry::nalgebra::Matrix3;
@@ -176,6 +179,21 @@ fn named(name: &str) -> EstimatorConfig {
     EstimatorConfig::from_name(name).expect("known estimator")
 }
 
+/// `ekf` or `ekf-shape` with their defaults but the rule for a scan of which nothing pairs
+/// chosen: every observation mapped (`false`, the paper's rule) or the duplicate guard
+/// (`true`, the default, [`EkfConfig::guard_unpaired_scans`]).
+fn with_unpaired_rule(name: &str, guard: bool) -> EstimatorConfig {
+    let ekf = EkfConfig { guard_unpaired_scans: guard, ..EkfConfig::robust() };
+    match name {
+        "ekf" => EstimatorConfig::new("ekf", &ekf),
+        "ekf-shape" => {
+            EstimatorConfig::new("ekf-shape", &ShapeEkfConfig { ekf, shape: ShapeConfig::paper() })
+        }
+        other => panic!("no such estimator here: {other}"),
+    }
+    .expect("serialises")
+}
+
 /// Pairings, in the last 15 % of the scans, with features made in the first 10 %, and how
 /// many of those are wrong: a loop closed.
 fn closure(r: &Run, world: &World) -> (usize, usize) {
@@ -248,16 +266,24 @@ fn ekf_shape_keeps_the_heading_consistent_on_a_straight_corridor() {
     // not linearisation; what shape constraints do about it shows later: the new walls are
     // related to the old ones and the heading comes back, while the plain EKF keeps it and
     // drifts. (With JCBB at 99.9 % it does not happen: both stay near 1.)
+    //
+    // That is the paper's rule for a scan of which nothing pairs (its walls mapped again),
+    // which this test is about. With the default duplicate guard on such scans (the walls
+    // ignored, or paired at 99.9 %) the plain EKF keeps its heading far better (heading
+    // ANEES 3.50, 3.00, 9.41, 14.49 at the four points, against 3.66, 7.79, 62.39, 78.25),
+    // and `ekf-shape` less well (2.64, 0.35, 4.06, 5.17: above the band at the last two),
+    // as the last assertion checks.
     let seeds = 8;
     let checkpoints = [70, 140, 210, 279];
     let band = anees_band(1, seeds, 0.99).expect("band");
     let mut anees = std::collections::BTreeMap::new();
-    for name in ["ekf", "ekf-shape"] {
+    for (name, guard) in [("ekf", false), ("ekf-shape", false), ("ekf guarded", true)] {
+        let config = with_unpaired_rule(name.split(' ').next().expect("a name"), guard);
         let mut sums = vec![0.0; checkpoints.len()];
         let mut sigma = vec![0.0; checkpoints.len()];
         for seed in 0..seeds as u64 {
             let log = simulate("corridor", seed, 8);
-            let r = run(&named(name), &log, 280, &jcbb(None));
+            let r = run(&config, &log, 280, &jcbb(None));
             for (k, &c) in checkpoints.iter().enumerate() {
                 let s = &r.steps[c];
                 sums[k] += heading_nees(&s.estimate, &s.truth).expect("positive variance");
@@ -288,6 +314,11 @@ fn ekf_shape_keeps_the_heading_consistent_on_a_straight_corridor() {
             checkpoints[k]
         );
     }
+    // The guard on scans of which nothing pairs: the plain EKF's heading at the end is
+    // several times more consistent than with the paper's rule.
+    let guarded = &anees["ekf guarded"];
+    let last = checkpoints.len() - 1;
+    assert!(guarded[last] < 0.5 * plain[last], "the guard did not help the EKF: {anees:?}");
 }
 
 #[test]
@@ -296,8 +327,12 @@ fn ekf_shape_closes_the_loop() {
     // first one again. Its observations must pair with the features mapped at the start.
     for seed in 0..4 {
         let log = simulate("loop", seed, 8);
-        for name in ["ekf", "ekf-shape"] {
-            let r = run(&named(name), &log, usize::MAX, &jcbb(None));
+        // `ekf-shape` with the paper's rule for a scan of which nothing pairs (its walls
+        // mapped again, then constrained to the old ones); the plain EKF with the default
+        // duplicate guard on such scans (with the paper's rule it missed seed 2's loop:
+        // 0 pairings with the first features, final error 0.361 m 0.95°).
+        for (name, guard) in [("ekf", true), ("ekf-shape", false)] {
+            let r = run(&with_unpaired_rule(name, guard), &log, usize::MAX, &jcbb(None));
             let (old, old_wrong) = closure(&r, &log.world);
             let (_, wrong) = r.pairings(&log.world);
             let (dxy, dth) = final_error(&r);
@@ -308,11 +343,9 @@ fn ekf_shape_closes_the_loop() {
                 r.features.len()
             );
             assert!(r.health.is_healthy(), "seed {seed} {name}: {:?}", r.health);
-            if name == "ekf-shape" {
-                assert!(old >= 100 && old_wrong == 0, "seed {seed}: loop not closed ({old})");
-                assert_eq!(wrong, 0, "seed {seed}: wrong pairings");
-                assert!(dxy < 0.1 && dth < 0.1, "seed {seed}: final error {dxy} m {dth}°");
-            }
+            assert!(old >= 100 && old_wrong == 0, "seed {seed} {name}: loop not closed ({old})");
+            assert_eq!(wrong, 0, "seed {seed} {name}: wrong pairings");
+            assert!(dxy < 0.1 && dth < 0.1, "seed {seed} {name}: final error {dxy} m {dth}°");
         }
     }
 }

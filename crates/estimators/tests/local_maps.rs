@@ -93,10 +93,19 @@ fn joining_is_exact_where_the_model_is_linear() {
         maps.update(seen, &KnownCorrespondences).expect("update");
         ekf.update(seen, &KnownCorrespondences).expect("update");
     }
-    maps.finish(&KnownCorrespondences).expect("joins the last local map");
+    let joins_before = maps.joins().len();
+    let last = maps.finish(&KnownCorrespondences).expect("joins the last local map");
+    assert_eq!(maps.joins().len(), joins_before + 1, "finish() joined the last local map");
+    // What finish() reports is that join's fusions, for the run's evaluation.
+    assert!(last.base_changed && !last.fused.is_empty(), "{last:?}");
+    assert_eq!(last.fused, maps.joins()[joins_before].fused);
     assert!(maps.joins().len() >= 4, "{} joins", maps.joins().len());
     assert!(maps.joins().iter().map(|j| j.fused.len()).sum::<usize>() > 5, "fusions happened");
     assert_same_as_the_full_ekf(&maps, &ekf);
+    // A second finish() has nothing left to join.
+    let again = maps.finish(&KnownCorrespondences).expect("finish again");
+    assert!(!again.base_changed && again.fused.is_empty(), "{again:?}");
+    assert_eq!(maps.joins().len(), joins_before + 1);
     assert!(maps.covariance_health().healthy);
 }
 

@@ -197,19 +197,46 @@ fn a_wall_seen_in_two_pieces_is_not_mapped_twice_with_the_duplicate_guard() {
 }
 
 #[test]
-fn a_scan_of_which_nothing_pairs_is_added_even_with_the_guard() {
-    // The robot's heading is off by 3 σ: the wall fails JCBB's 95 % test but is
-    // compatible at 99.9 %. Nothing paired, so the guard does not apply and the wall is
-    // mapped again (the paper's rule) rather than the robot going blind.
-    let mut ekf = GlobalEkf::new(EkfConfig::robust(), &start([1e-6, 1e-6, 1e-8])).expect("ekf");
-    ekf.update(&[seen(Pose2::new(0.0, 1.5, 0.0), -3.0, 3.0, 1)], &jcbb()).expect("adds");
+fn a_scan_of_which_nothing_pairs_is_recovered_or_guarded_not_mapped_again() {
+    // The robot's heading is off by 3 σ: the wall fails JCBB's 95 % test but is compatible
+    // at 99.9 % with one mapped wall, and only with it: the recovery pairs it.
     let var = 1e-5;
-    ekf.predict(&Pose2::IDENTITY, &Matrix3::from_diagonal(&[0.0, 0.0, var].into()))
-        .expect("predict");
+    let q = Matrix3::from_diagonal(&[0.0, 0.0, var].into());
     // The angle innovation's variance: the robot's, the observation's and the mapped wall's.
     let off = 3.0 * (var + 2.0 * R[2]).sqrt();
-    let report =
-        ekf.update(&[seen(Pose2::new(0.0, 1.5, off), -3.0, 3.0, 1)], &jcbb()).expect("update");
+    let wall = seen(Pose2::new(0.0, 1.5, off), -3.0, 3.0, 1);
+    let mut ekf = GlobalEkf::new(EkfConfig::robust(), &start([1e-6, 1e-6, 1e-8])).expect("ekf");
+    ekf.update(&[seen(Pose2::new(0.0, 1.5, 0.0), -3.0, 3.0, 1)], &jcbb()).expect("adds");
+    ekf.predict(&Pose2::IDENTITY, &q).expect("predict");
+    let report = ekf.update(&[wall], &jcbb()).expect("update");
+    assert_eq!((report.paired.len(), report.added.len()), (1, 0), "{report:?}");
+    assert_eq!(ekf.num_features(), 1);
+    // With the old rule it is mapped a second time.
+    let old = EkfConfig { guard_unpaired_scans: false, ..EkfConfig::robust() };
+    let mut ekf = GlobalEkf::new(old, &start([1e-6, 1e-6, 1e-8])).expect("ekf");
+    ekf.update(&[seen(Pose2::new(0.0, 1.5, 0.0), -3.0, 3.0, 1)], &jcbb()).expect("adds");
+    ekf.predict(&Pose2::IDENTITY, &q).expect("predict");
+    let report = ekf.update(&[wall], &jcbb()).expect("update");
+    assert_eq!((report.paired.len(), report.added.len()), (0, 1), "{report:?}");
+    // Two mapped walls 1.5 cm apart, both compatible at 99.9 %: ambiguous, no recovery;
+    // the guard ignores the wall rather than mapping it a third time.
+    let mut ekf = GlobalEkf::new(EkfConfig::robust(), &start([1e-6, 1e-6, 1e-8])).expect("ekf");
+    let two = [
+        seen(Pose2::new(0.0, 1.5, 0.0), -3.0, 3.0, 1),
+        seen(Pose2::new(0.0, 1.515, 0.0), -3.0, 3.0, 2),
+    ];
+    ekf.update(&two, &jcbb()).expect("adds both");
+    assert_eq!(ekf.num_features(), 2);
+    ekf.predict(&Pose2::IDENTITY, &q).expect("predict");
+    let report = ekf.update(&[wall], &jcbb()).expect("update");
+    assert_eq!((report.paired.len(), report.added.len()), (0, 0), "{report:?}");
+    assert_eq!(report.ignored, vec![0]);
+    // A wall off by far more than the guard's 99.9 % is a new wall.
+    let mut ekf = GlobalEkf::new(EkfConfig::robust(), &start([1e-6, 1e-6, 1e-8])).expect("ekf");
+    ekf.update(&[seen(Pose2::new(0.0, 1.5, 0.0), -3.0, 3.0, 1)], &jcbb()).expect("adds");
+    ekf.predict(&Pose2::IDENTITY, &q).expect("predict");
+    let far = seen(Pose2::new(0.0, 1.5, 5.0 * (var + 2.0 * R[2]).sqrt()), -3.0, 3.0, 1);
+    let report = ekf.update(&[far], &jcbb()).expect("update");
     assert_eq!((report.paired.len(), report.added.len()), (0, 1), "{report:?}");
 }
 

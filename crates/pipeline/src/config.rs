@@ -155,7 +155,8 @@ impl RunConfig {
     ///   lock in the wrong relations of a building that is not all right angles) with real
     ///   walls' model noise `(σ_y, σ_θ) = (0.1 m, 0.04 rad)` on every observed segment, new
     ///   features only from segments of at least 1 m that are not compatible with a map
-    ///   feature at 99.99 %.
+    ///   feature at 99.99 % (the guard only on scans of which something paired:
+    ///   `guard_unpaired_scans = false`).
     #[must_use]
     pub fn real() -> Self {
         let mut jcbb = JcbbConfig::paper();
@@ -192,6 +193,10 @@ impl RunConfig {
             segment_model_noise: [0.1, 0.04],
             min_new_segment_length: 1.0,
             new_feature_confidence: Some(0.9999),
+            // Chosen on intel and mit-csail (`docs/results.md`, local map joining): with the
+            // guard on scans of which nothing pairs, mit-csail's relations error grows from
+            // 0.41 to 1.44 m (`ekf`) and from 0.21 to 2.21 m (`local-maps`).
+            guard_unpaired_scans: false,
             ..EkfConfig::robust()
         }
     }

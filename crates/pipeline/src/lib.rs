@@ -63,7 +63,9 @@ pub use config::{ExtractionSettings, OdometryModel, RunConfig, UpdatePolicy};
 pub use error::PipelineError;
 pub use odometry::{Increment, OdometryIntegrator, OdometryStats, ScanStep};
 pub use segslam_estimators::{CovarianceHealth, EstimatorConfig, Registry};
-pub use slam::{RunOptions, RunResult, Slam, StepHook, StepRecord, StepView, StopReason};
+pub use slam::{
+    FinishView, RunOptions, RunResult, Slam, StepHook, StepRecord, StepView, StopReason,
+};
 pub use source::{
     CarmenOdometry, OdometryOrigin, ReferenceKind, Source, SourceEvent, SourceInfo, SourceScan,
 };

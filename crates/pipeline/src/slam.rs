@@ -126,6 +126,28 @@ pub trait StepHook {
     /// # Errors
     /// Whatever the hook reports, in words; it stops the run.
     fn on_step(&mut self, view: &StepView<'_>) -> Result<(), String>;
+
+    /// Called once at the end of a run that did not stop early, after the estimator's
+    /// [`finish`](Estimator::finish) (the join of the last local map, for map joining), with
+    /// what it did. Defaults to nothing.
+    ///
+    /// # Errors
+    /// Whatever the hook reports, in words.
+    fn on_finish(&mut self, view: &FinishView<'_>) -> Result<(), String> {
+        let _ = view;
+        Ok(())
+    }
+}
+
+/// What a hook sees at the end of a run, after [`Estimator::finish`].
+#[derive(Clone, Copy)]
+pub struct FinishView<'a> {
+    /// Index of the last step (the number of records less one; 0 for an empty run).
+    pub last_step: usize,
+    /// What `finish()` reported (empty for an estimator without deferred work).
+    pub report: &'a UpdateReport,
+    /// The estimator after `finish()`.
+    pub estimator: &'a dyn Estimator,
 }
 
 impl<F: FnMut(&StepView<'_>) -> Result<(), String>> StepHook for F {
@@ -163,6 +185,10 @@ pub struct RunResult {
     pub associator: String,
     /// One record per scan.
     pub records: Vec<StepRecord>,
+    /// The robot's estimate at the end, after [`Estimator::finish`] (for map joining,
+    /// with the last local map joined; the last record holds the estimate before it).
+    #[serde(default)]
+    pub final_robot: Option<Pose2>,
     /// The map at the end.
     pub features: Vec<MapFeature>,
     /// The estimator's state dimension at the end.
@@ -614,13 +640,29 @@ impl Slam {
         }
         if stopped.is_none()
             && let Some(e) = self.estimator.as_deref_mut()
-            && let Err(err) = e.finish(self.associator.as_ref())
         {
-            stopped = Some(StopReason {
-                step: self.records.len(),
-                timestamp: None,
-                error: format!("estimator finish: {err}"),
-            });
+            match e.finish(self.associator.as_ref()) {
+                Ok(report) => {
+                    let view = FinishView {
+                        last_step: self.records.len().saturating_sub(1),
+                        report: &report,
+                        estimator: &*e,
+                    };
+                    for hook in hooks.iter_mut() {
+                        hook.on_finish(&view).map_err(|why| PipelineError::Hook {
+                            hook: hook.name().to_string(),
+                            why,
+                        })?;
+                    }
+                }
+                Err(err) => {
+                    stopped = Some(StopReason {
+                        step: self.records.len(),
+                        timestamp: None,
+                        error: format!("estimator finish: {err}"),
+                    });
+                }
+            }
         }
         let estimator = self.estimator.as_deref();
         Ok(RunResult {
@@ -628,6 +670,7 @@ impl Slam {
             estimator: self.config.estimator.name().to_string(),
             associator: self.associator.name().to_string(),
             records: self.records.clone(),
+            final_robot: estimator.map(|e| e.robot().mean),
             features: estimator.map(|e| e.features()).unwrap_or_default(),
             state_dim: estimator.map_or(0, |e| e.state_dim()),
             health: estimator.map(CovarianceHealth::of_estimator),

@@ -7,8 +7,8 @@ use segslam_geometry::Pose2;
 use segslam_io::carmen::{CarmenConfig, CarmenLog, CarmenReader};
 use segslam_pipeline::summary::{estimated_trajectory, odometry_trajectory};
 use segslam_pipeline::{
-    CarmenOdometry, EstimatorConfig, RunConfig, RunOptions, RunResult, RunSummary, Slam, Source,
-    StepView,
+    CarmenOdometry, EstimatorConfig, FinishView, RunConfig, RunOptions, RunResult, RunSummary,
+    Slam, Source, StepHook, StepView,
 };
 use segslam_sim::{LogConfig, SimulatedLog, simulate_log, worlds};
 
@@ -126,6 +126,60 @@ fn every_estimator_runs() {
     explicit.estimator = EstimatorConfig::new("ekf", &EkfConfig::explicit()).expect("valid");
     let result = run(explicit, Source::simulated(log), Some(40));
     assert!(result.stopped.is_none());
+}
+
+/// Counts the steps and records what `finish()` reported.
+#[derive(Default)]
+struct FinishLog {
+    steps: usize,
+    finished: Vec<(usize, usize, bool, Pose2)>,
+}
+
+impl StepHook for FinishLog {
+    fn on_step(&mut self, _view: &StepView<'_>) -> Result<(), String> {
+        self.steps += 1;
+        Ok(())
+    }
+
+    fn on_finish(&mut self, view: &FinishView<'_>) -> Result<(), String> {
+        let robot = view.estimator.robot().mean;
+        self.finished.push((
+            view.last_step,
+            view.report.fused.len(),
+            view.report.base_changed,
+            robot,
+        ));
+        Ok(())
+    }
+}
+
+#[test]
+fn hooks_see_the_last_join_of_map_joining_after_the_last_step() {
+    let log = simulate("loop", 2);
+    for (name, deferred) in [("local-maps", true), ("ekf", false)] {
+        let mut config = RunConfig::simulator();
+        config.estimator = EstimatorConfig::from_name(name).expect("known");
+        let mut hook = FinishLog::default();
+        let mut slam = Slam::new(config).expect("valid");
+        let result = slam
+            .run(
+                Source::simulated(log.clone()),
+                &RunOptions { max_scans: Some(120) },
+                &mut [&mut hook],
+            )
+            .expect("runs");
+        assert_eq!(hook.steps, 120);
+        assert_eq!(hook.finished.len(), 1, "{name}: on_finish called once");
+        let (last, fused, changed, robot) = hook.finished[0];
+        assert_eq!(last, 119, "{name}");
+        // Map joining joined its last local map there (the walls it shares with the global
+        // map fused); the standard EKF had nothing left to do.
+        assert_eq!((fused > 0, changed), (deferred, deferred), "{name}: {:?}", hook.finished);
+        assert_eq!(result.final_robot, Some(robot), "{name}");
+        if !deferred {
+            assert_eq!(result.final_robot, Some(result.records[119].robot), "{name}");
+        }
+    }
 }
 
 /// A small CARMEN log: ODOM lines at 10 Hz, FLASER lines at 5 Hz half-way between them, the

@@ -125,6 +125,8 @@ pub(crate) struct Finished {
     pub(crate) files: Vec<String>,
     /// One record per scan.
     pub(crate) records: Vec<StepRecord>,
+    /// The robot's estimate after the estimator's `finish()`.
+    pub(crate) final_robot: Option<Pose2>,
 }
 
 fn poses(t: &[StampedPose]) -> Vec<Pose2> {
@@ -319,7 +321,13 @@ pub(crate) fn execute_with(
         provenance: provenance("cargo xtask run"),
     };
     write_json(&out.join("summary.json"), &file)?;
-    Ok(Finished { summary, out: out.to_path_buf(), files, records: result.records })
+    Ok(Finished {
+        summary,
+        out: out.to_path_buf(),
+        files,
+        records: result.records,
+        final_robot: result.final_robot,
+    })
 }
 
 /// What the picture draws besides the trajectories.

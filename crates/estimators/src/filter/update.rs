@@ -15,8 +15,8 @@
 use std::borrow::Cow;
 
 use segslam_association::joint::individual_distance;
-use segslam_association::{Associator, CompatibilityModel, Hypothesis};
-use segslam_geometry::{FeatureKind, Observation};
+use segslam_association::{Associator, CompatibilityModel, Hypothesis, Pairing, joint_distance};
+use segslam_geometry::{FeatureKind, Observation, chi2_quantile};
 
 use super::view::{View, check_hypothesis};
 use super::{BasePolicy, SpMapFilter};
@@ -124,7 +124,13 @@ impl SpMapFilter {
         let hypothesis = associator
             .associate(&view)
             .map_err(EstimatorError::from)
-            .and_then(|h| check_hypothesis(&h, observations.len(), features.len()).map(|()| h));
+            .and_then(|h| check_hypothesis(&h, observations.len(), features.len()).map(|()| h))
+            .map(|h| match (h.num_paired(), self.new_feature_thresholds) {
+                (0, Some(t)) if self.config.guard_unpaired_scans && associator.gates() => {
+                    recover(&view, &t, self.config.new_feature_confidence).unwrap_or(h)
+                }
+                _ => h,
+            });
         match hypothesis {
             Ok(hypothesis) => Ok(Association { observations, hypothesis, features }),
             Err(e) => {
@@ -174,8 +180,8 @@ impl SpMapFilter {
     /// every paired segment's extent and re-centring; the unpaired observations too short to
     /// map ([`EkfConfig::min_new_segment_length`](crate::EkfConfig::min_new_segment_length))
     /// or compatible with a mapped feature after the correction (the duplicate guard,
-    /// [`EkfConfig::new_feature_confidence`](crate::EkfConfig::new_feature_confidence), only
-    /// when something paired) are ignored, the others become features, after a change of base
+    /// [`EkfConfig::new_feature_confidence`](crate::EkfConfig::new_feature_confidence))
+    /// are ignored, the others become features, after a change of base
     /// under [`BasePolicy::RobotBeforeNewFeatures`]. `nis` and `nis_dof` are what the
     /// corrections returned, for the report.
     ///
@@ -226,13 +232,21 @@ impl SpMapFilter {
                     .is_some_and(|(a, b)| (b - a).abs() < self.config.min_new_segment_length);
             if short { ignored.push(i) } else { to_add.push(i) }
         }
-        if let (Some(t), false, true) =
-            (self.new_feature_thresholds, to_add.is_empty(), hyp.num_paired() > 0)
-        {
-            // The duplicate guard, against the corrected state; only when something paired:
-            // a scan of which nothing pairs (a large odometry error, all innovations off
-            // together) adds its observations as the paper does, rather than leaving the
-            // robot blind for as long as its error stays between the two confidences.
+        if let (Some(t), false, true) = (
+            self.new_feature_thresholds,
+            to_add.is_empty(),
+            hyp.num_paired() > 0 || self.config.guard_unpaired_scans,
+        ) {
+            // The duplicate guard, against the corrected state; also when nothing paired
+            // under `guard_unpaired_scans` (what was compatible enough was recovered by
+            // `associate`, see `recover`).
+            // A scan of which nothing pairs is most often a robot off by 2-3 σ (a large
+            // odometry error, every innovation just above the individual gate together);
+            // its walls are in the map already, and mapping them again locks the error in:
+            // later scans pair with the new copies, the old ones are never corrected (on the
+            // simulated `loop` world, 20 seeds, `ekf`'s Monte Carlo ANEES went from 27.5 to
+            // 11.5, `docs/results.md`). Ignored, they are seen again at the next scans with
+            // the robot's uncertainty grown by the prediction, and pair then.
             let view = View {
                 filter: self,
                 observations,
@@ -263,4 +277,55 @@ impl SpMapFilter {
         report.ignored = ignored;
         Ok(report)
     }
+}
+
+/// The recovery of a scan of which the associator paired nothing, under the duplicate guard
+/// (thresholds `t`, `χ²(d, α)` for `d = 1, 2, 3`, at confidence `α`): most often the robot is
+/// 2-3 σ off (every innovation just above the associator's gate together), and the walls it
+/// sees are in the map. Every observation compatible at `α` with exactly one map feature
+/// (geometric gate, then `hᵀ S⁻¹ h < χ²(d, α)`) is paired with it, if no two share a feature
+/// and the pairings are jointly compatible at `α`; otherwise (an observation compatible with
+/// several features, or the joint test failing) there is no recovery (`None`) and the guard
+/// ignores what it finds compatible. Without it the guard would leave the robot blind for as
+/// long as its error stays between the two confidences, and the shape-constrained EKF would
+/// lose the heading correction that mapping the walls again and constraining them to the old
+/// ones gave it.
+pub(crate) fn recover(
+    view: &dyn CompatibilityModel,
+    t: &[f64; 3],
+    confidence: Option<f64>,
+) -> Option<Hypothesis> {
+    let confidence = confidence?;
+    let (n, m) = (view.num_observations(), view.num_features());
+    let mut pairings = vec![None; n];
+    let mut pairs = Vec::new();
+    for (i, slot) in pairings.iter_mut().enumerate() {
+        let mut candidates = (0..m).filter(|&j| {
+            view.geometric_gate(i, j)
+                && view.innovation(i, j).is_some_and(|inn| {
+                    individual_distance(&inn).is_some_and(|d2| d2 < t[inn.dim.clamp(1, 3) - 1])
+                })
+        });
+        match (candidates.next(), candidates.next()) {
+            (Some(j), None) => {
+                if pairs.iter().any(|p: &Pairing| p.feature == j) {
+                    return None;
+                }
+                *slot = Some(j);
+                pairs.push(Pairing { observation: i, feature: j });
+            }
+            (None, _) => {}
+            (Some(_), Some(_)) => return None,
+        }
+    }
+    if pairs.is_empty() {
+        return None;
+    }
+    let joint = joint_distance(view, &pairs).ok()??;
+    let limit = chi2_quantile(joint.dof as f64, confidence).ok()?;
+    (joint.distance < limit).then_some(Hypothesis {
+        pairings,
+        joint_distance: joint.distance,
+        nodes: 0,
+    })
 }
