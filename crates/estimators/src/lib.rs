@@ -177,6 +177,7 @@ mod registry;
 mod robocentric;
 pub mod shape;
 mod shape_ekf;
+mod tree;
 
 pub use chain::{ChainLinearization, linearize_chain_pairing};
 pub use config::{
@@ -207,3 +208,4 @@ pub use registry::{
 pub use robocentric::Robocentric;
 pub use shape::{RelationLinearization, ShapeConstraint, ShapeGates, relation_constraint};
 pub use shape_ekf::ShapeEkf;
+pub use tree::Tree;

@@ -28,6 +28,55 @@ impl SpMapFilter {
         self.num_frames += 1;
     }
 
+    /// The tree of transformations' new frame (the paper's Fig. 12): a frame element at the
+    /// robot's estimate with the robot's rows and columns of the covariance (an exact copy:
+    /// `x̂_F = x̂_R`, `P_FX = P_RX`, `P_FF = P_FR = P_RR`), then the robot re-referenced to
+    /// it: `x̂_R = 0` with zero covariance and zero cross-covariance. Returns the frame's id.
+    ///
+    /// # Errors
+    /// [`EstimatorError::Unsupported`] for the additive state form (the robot's perturbation
+    /// there is not a frame's).
+    pub(crate) fn push_robot_as_frame(&mut self) -> Result<FeatureId, EstimatorError> {
+        if self.config.state_form != StateForm::Perturbation {
+            return Err(EstimatorError::Unsupported {
+                estimator: "tree",
+                what: "frames of the tree of transformations in the additive state form".into(),
+            });
+        }
+        let n = self.dim();
+        self.grow(3);
+        for r in 0..3 {
+            for c in 0..n {
+                let v = self.get(r, c);
+                self.set(n + r, c, v);
+            }
+            for c in 0..3 {
+                let v = self.get(r, c);
+                self.set(n + r, n + c, v);
+            }
+        }
+        let id = FeatureId(u64::MAX - self.num_frames as u64);
+        self.elements.push(Element {
+            kind: FeatureKind::Robot,
+            estimate: self.robot,
+            offset: n,
+            id,
+            label: None,
+            extent: None,
+            role: ElementRole::Frame,
+        });
+        self.num_frames += 1;
+        // The robot is now the frame's origin, exactly.
+        let n = self.dim();
+        for r in 0..3 {
+            for c in 0..n {
+                self.set(r, c, 0.0);
+            }
+        }
+        self.robot = Pose2::IDENTITY;
+        Ok(id)
+    }
+
     /// Adds an observation as a new feature of the same kind (paper Eqs. 13-14):
     /// `x̂_F = x̂_R ⊕ ẑ`, `P_FX = G_R P_RX`, `P_FF = G_R P_RR G_Rᵀ + G_E R G_Eᵀ`.
     ///

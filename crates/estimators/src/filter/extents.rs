@@ -14,6 +14,13 @@ impl SpMapFilter {
     /// (false for an element that is not a segment or an observation without extent).
     pub fn extend(&mut self, e: usize, obs: &Observation) -> bool {
         let robot = self.robot;
+        self.extend_seen_from(e, obs, &robot)
+    }
+
+    /// [`extend`](Self::extend) with the observation seen from `robot`, the robot's pose in
+    /// the element's reference frame (the tree of transformations: the composition of the
+    /// links from the feature's frame to the robot).
+    pub fn extend_seen_from(&mut self, e: usize, obs: &Observation, robot: &Pose2) -> bool {
         let el = &mut self.elements[e];
         let (Some((a, b)), Some(seen)) = (el.extent, obs.segment_geometry()) else {
             return false;
@@ -21,7 +28,7 @@ impl SpMapFilter {
         let Ok(map) = Segment::new(el.estimate, a, b) else {
             return false;
         };
-        let grown = map.extended_with(&seen.in_frame(&robot));
+        let grown = map.extended_with(&seen.in_frame(robot));
         el.extent = Some((grown.start(), grown.end()));
         grown.start() < a || grown.end() > b
     }

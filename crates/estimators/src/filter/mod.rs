@@ -81,6 +81,8 @@ pub use join::{Fusion, JoinReport, MAX_JOIN_PASSES};
 pub use perfect::PerfectOutcome;
 pub use rows::{JacobianBlock, MeasurementBatch, MeasurementRef};
 pub use update::Association;
+pub(crate) use update::recover;
+pub(crate) use view::{check_hypothesis, overlap_gate};
 
 /// What a state element is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -278,6 +280,36 @@ impl SpMapFilter {
     #[must_use]
     pub fn element_index(&self, id: FeatureId) -> Option<usize> {
         self.elements.iter().position(|e| e.id == id)
+    }
+
+    /// Zeroes every covariance entry between rows of different groups (`group[i]` the group
+    /// of state row `i`, one per row): the block-diagonal covariance of the optimistic tree
+    /// of transformations. `O(N²)`.
+    ///
+    /// # Errors
+    /// [`EstimatorError::InvalidMeasurement`] when `group` does not have one entry per row.
+    pub(crate) fn keep_block_diagonal(&mut self, group: &[usize]) -> Result<(), EstimatorError> {
+        let n = self.dim();
+        if group.len() != n {
+            return Err(EstimatorError::InvalidMeasurement(format!(
+                "{} groups for {n} state rows",
+                group.len()
+            )));
+        }
+        self.touch();
+        for j in 0..n {
+            for i in j + 1..n {
+                if group[i] != group[j] {
+                    self.set(i, j, 0.0);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// `χ²(d, new_feature_confidence)` for `d = 1, 2, 3`, if the duplicate guard is on.
+    pub(crate) fn new_feature_thresholds(&self) -> Option<[f64; 3]> {
+        self.new_feature_thresholds
     }
 
     /// The id the next new feature gets.

@@ -17,7 +17,7 @@ const POINT_GATE_SIGMAS: f64 = 10.0;
 /// segment_overlap_sigmas · σ`, `σ` the largest standard deviation along `map` of an
 /// endpoint of `seen` due to the uncertainty `cov` (additive) of the frame `origin` it was
 /// seen from: the robot for a scan, the local map's base for a join.
-pub(super) fn overlap_gate(
+pub(crate) fn overlap_gate(
     config: &EkfConfig,
     map: &Segment,
     seen: &Segment,
@@ -45,7 +45,7 @@ pub(super) fn overlap_gate(
 }
 
 /// Checks that a hypothesis fits `n` observations and `m` features.
-pub(super) fn check_hypothesis(hyp: &Hypothesis, n: usize, m: usize) -> Result<(), EstimatorError> {
+pub(crate) fn check_hypothesis(hyp: &Hypothesis, n: usize, m: usize) -> Result<(), EstimatorError> {
     if hyp.pairings.len() != n {
         return Err(EstimatorError::BadHypothesis(format!(
             "{} entries for {n} observations",

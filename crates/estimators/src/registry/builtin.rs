@@ -3,7 +3,7 @@
 use super::{BuildContext, Capabilities, NoParams, Params, Registration};
 use crate::{
     DeadReckoning, EkfConfig, GlobalEkf, LocalEkf, LocalMaps, LocalMapsConfig, Robocentric,
-    ShapeEkf, ShapeEkfConfig,
+    ShapeEkf, ShapeEkfConfig, Tree,
 };
 
 /// Every estimator of this crate, registered: **the one place a new built-in estimator is
@@ -103,6 +103,28 @@ pub fn builtin_registrations() -> Vec<Registration> {
             ),
             |c: &LocalMapsConfig, ctx: &BuildContext<'_>| {
                 Ok(Box::new(LocalMaps::new(*c, ctx.initial)?.named(ctx.name)))
+            },
+        ),
+        Registration::new(
+            "tree",
+            "the tree of transformations: a new frame at the robot whenever features are \
+             added, features in their frame, measured through the chain of links to the \
+             robot (Section 3.4, Eq. 31), full covariance",
+            Capabilities::SPMAP_EKF,
+            Params::new(EkfConfig::robust()).variant("paper", EkfConfig::paper()),
+            |c: &EkfConfig, ctx: &BuildContext<'_>| {
+                Ok(Box::new(Tree::new(*c, ctx.initial)?.named(ctx.name)))
+            },
+        ),
+        Registration::new(
+            "tree-optimistic",
+            "the optimistic tree of transformations: the tree with the covariance between \
+             frames dropped after every update, one block per frame with its features \
+             (Section 3.4)",
+            Capabilities::SPMAP_EKF.with_approximate_covariance(),
+            Params::new(EkfConfig::robust()).variant("paper", EkfConfig::paper()),
+            |c: &EkfConfig, ctx: &BuildContext<'_>| {
+                Ok(Box::new(Tree::new(*c, ctx.initial)?.optimistic(true).named(ctx.name)))
             },
         ),
     ]

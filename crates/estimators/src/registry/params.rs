@@ -102,6 +102,11 @@ pub struct Capabilities {
     pub deferred_work: bool,
     /// Its [`Estimator::covariance_health`](crate::Estimator::covariance_health) checks its full joint covariance.
     pub joint_covariance: bool,
+    /// Its covariance is an approximation by design (the optimistic tree of
+    /// transformations drops the correlations between frames): the conformance suite holds
+    /// its robot's ANEES only to "finite, within ten times the band's upper bound" and its
+    /// world features' to "finite", not to the band.
+    pub approximate_covariance: bool,
 }
 
 impl Capabilities {
@@ -114,6 +119,7 @@ impl Capabilities {
         shape_constraints: false,
         deferred_work: false,
         joint_covariance: false,
+        approximate_covariance: false,
     };
 
     /// What the EKF core gives an estimator built on it: every feature kind, the full joint
@@ -126,6 +132,7 @@ impl Capabilities {
         shape_constraints: false,
         deferred_work: false,
         joint_covariance: true,
+        approximate_covariance: false,
     };
 
     /// The EKF core on the paper's additive state form
@@ -137,6 +144,12 @@ impl Capabilities {
     #[must_use]
     pub const fn with_shape_constraints(self) -> Self {
         Self { shape_constraints: true, ..self }
+    }
+
+    /// The same with an approximate covariance.
+    #[must_use]
+    pub const fn with_approximate_covariance(self) -> Self {
+        Self { approximate_covariance: true, ..self }
     }
 
     /// The same with deferred work.
