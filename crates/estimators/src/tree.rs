@@ -128,9 +128,7 @@ impl Tree {
         for el in self.filter.elements() {
             let g = frame_index.get(&el.id).or_else(|| self.frame_of.get(&el.id));
             if let Some(&g) = g {
-                for r in el.offset..el.offset + el.kind.dof() {
-                    group[r] = g;
-                }
+                group[el.offset..el.offset + el.kind.dof()].fill(g);
             }
         }
         self.filter.keep_block_diagonal(&group)
