@@ -8,6 +8,11 @@
 //! ([`SpMapFilter::join`], `local-maps`' step at a full local map): a local map of 40
 //! point landmarks, 20 of them already in the global map (paired by id and fused), composed
 //! into a global map of that state dimension (`O(N²)`), associated and fused.
+//! `tree/update/<frames>` is one update of the tree of transformations (`tree`) with that many
+//! frames (two landmarks in each): 4 observations, of the landmarks of the first frame (a
+//! chain through every link) and of the last; `tree/robot/<frames>` a prediction and then its
+//! world robot, the composition of every link with its covariance (`O(m²)`, every step's
+//! output).
 //!
 //! ```text
 //! cargo bench -p segslam-benches --bench ekf -- --warm-up-time 1 --measurement-time 3
@@ -18,7 +23,9 @@ use std::hint::black_box;
 use criterion::{BatchSize, BenchmarkId, criterion_main};
 use nalgebra::Matrix3;
 use segslam_association::KnownCorrespondences;
-use segslam_estimators::{BasePolicy, EkfConfig, Estimator, GlobalEkf, RangeBearing, SpMapFilter};
+use segslam_estimators::{
+    BasePolicy, EkfConfig, Estimator, GlobalEkf, RangeBearing, SpMapFilter, Tree, TreeConfig,
+};
 use segslam_geometry::{Gaussian, Observation, Pose2};
 
 /// Observations per step (the issue's whole run has about 14).
@@ -63,9 +70,69 @@ fn local_map(landmarks: usize, sensor: &RangeBearing, global: &SpMapFilter) -> S
     local
 }
 
+/// A tree with `frames` frames: at each of `frames` steps the robot moves 0.5 m and maps two
+/// new landmarks (a new frame each time, Fig. 12).
+fn tree_with(frames: usize, sensor: &RangeBearing) -> Tree {
+    let start = Gaussian::new(Pose2::IDENTITY, Matrix3::zeros()).expect("valid");
+    let mut tree = Tree::new(
+        TreeConfig { ekf: EkfConfig::range_bearing_known(), ..TreeConfig::paper() },
+        &start,
+    )
+    .expect("tree");
+    let q = Matrix3::from_diagonal(&[1e-4, 2.5e-5, 1e-5].into());
+    for k in 0..frames {
+        if k > 0 {
+            tree.predict(&Pose2::new(0.5, 0.0, 0.0), &q).expect("predict");
+        }
+        let seen: Vec<Observation> =
+            (0..2).map(|i| reading(sensor, 2 * k + i, 2 * frames)).collect();
+        tree.update(&seen, &KnownCorrespondences).expect("map");
+    }
+    assert_eq!(tree.num_frames(), frames);
+    tree
+}
+
+fn tree_benches(c: &mut criterion::Criterion, sensor: &RangeBearing) {
+    for frames in [25usize, 100, 400] {
+        let mut tree = tree_with(frames, sensor);
+        let n = 2 * frames;
+        // The first frame's landmarks (chains through every link) and the last frame's, seen
+        // where the tree has them.
+        let robot = tree.robot().mean;
+        let features = tree.features();
+        let step: Vec<Observation> = [0u64, 1, n as u64 - 2, n as u64 - 1]
+            .iter()
+            .map(|&id| {
+                let f = features.iter().find(|f| f.label == Some(id)).expect("mapped");
+                let z = robot.inverse_transform_point(&f.world_from_feature.translation());
+                sensor.observation(z.norm(), z.y.atan2(z.x), Some(id)).expect("valid")
+            })
+            .collect();
+        let mut group = c.benchmark_group("tree/update");
+        group.bench_with_input(BenchmarkId::from_parameter(frames), &frames, |b, _| {
+            b.iter(|| {
+                let r = tree.update(black_box(&step), &KnownCorrespondences).expect("update");
+                assert!(r.added.is_empty());
+            });
+        });
+        group.finish();
+        let mut group = c.benchmark_group("tree/robot");
+        let (u, q) = (Pose2::new(1e-3, 0.0, 0.0), Matrix3::identity() * 1e-9);
+        group.bench_with_input(BenchmarkId::from_parameter(frames), &frames, |b, _| {
+            b.iter(|| {
+                // A prediction first: the compositions are cached until the state changes.
+                tree.predict(&u, &q).expect("predict");
+                black_box(tree.robot())
+            });
+        });
+        group.finish();
+    }
+}
+
 fn benches() {
     let mut c = segslam_benches::criterion();
     let sensor = RangeBearing::new(0.05, 0.5f64.to_radians()).expect("sensor");
+    tree_benches(&mut c, &sensor);
     for n in [300usize, 1000, 2000] {
         let landmarks = (n - 3) / 2;
         let mut ekf = mapped(landmarks, &sensor);

@@ -208,4 +208,4 @@ pub use registry::{
 pub use robocentric::Robocentric;
 pub use shape::{RelationLinearization, ShapeConstraint, ShapeGates, relation_constraint};
 pub use shape_ekf::ShapeEkf;
-pub use tree::Tree;
+pub use tree::{Tree, TreeConfig};

@@ -35,6 +35,7 @@ use nalgebra::Matrix3;
 use segslam_association::joint::individual_distance;
 use segslam_association::{Associator, CompatibilityModel, Innovation, Pairing};
 use segslam_geometry::{FeatureKind, Gaussian, Observation, Pose2, Segment};
+use serde::{Deserialize, Serialize};
 
 use crate::checks::{check_observation, perturbation_to_additive, symmetrize3};
 use crate::filter::{
@@ -45,6 +46,87 @@ use crate::{
     CovarianceHealth, EkfConfig, Estimator, EstimatorError, FeatureId, MapFeature,
     MeasurementLinearization, StateForm, UpdateReport, linearize_pairing,
 };
+
+/// Configuration of [`Tree`]. Serialised with every field optional (missing fields take the
+/// [`Default`], [`TreeConfig::robust`]) and unknown fields refused.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TreeConfig {
+    /// The EKF core's parameters (association view, guard, extents, model noise).
+    pub ekf: EkfConfig,
+    /// New features get a new frame only once the robot is at least this far (m) from the
+    /// last frame's origin, or has turned [`min_frame_rotation`](Self::min_frame_rotation)
+    /// from it; nearer, they are added to the last frame through the robot
+    /// (`x_FmS = x_FmR ⊕ z`, the EKF's augmentation in that frame). `0` with a zero rotation:
+    /// a new frame every time features are added (the paper's Fig. 12). Fewer frames mean
+    /// shorter chains: the cost of an update grows with the chain, the compositions with
+    /// the square of the number of frames.
+    pub min_frame_distance: f64,
+    /// ... or turned this far (rad).
+    pub min_frame_rotation: f64,
+    /// The optimistic tree ([`Tree::optimistic`]).
+    pub optimistic: bool,
+}
+
+impl TreeConfig {
+    /// The paper's tree: [`EkfConfig::paper`], a new frame every time features are added.
+    #[must_use]
+    pub fn paper() -> Self {
+        Self {
+            ekf: EkfConfig::paper(),
+            min_frame_distance: 0.0,
+            min_frame_rotation: 0.0,
+            optimistic: false,
+        }
+    }
+
+    /// The default: [`EkfConfig::robust`], a new frame at most every 2 m or 30° of the
+    /// robot's motion (chosen on the simulated worlds and on intel and mit-csail,
+    /// `docs/results.md`).
+    #[must_use]
+    pub fn robust() -> Self {
+        Self {
+            ekf: EkfConfig::robust(),
+            min_frame_distance: 2.0,
+            min_frame_rotation: 30f64.to_radians(),
+            optimistic: false,
+        }
+    }
+
+    /// Checks every field.
+    ///
+    /// # Errors
+    /// [`EstimatorError::Config`] naming the bad field.
+    pub fn validate(&self) -> Result<(), EstimatorError> {
+        self.ekf.validate()?;
+        for (what, v) in [
+            ("min_frame_distance", self.min_frame_distance),
+            ("min_frame_rotation", self.min_frame_rotation),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(EstimatorError::Config {
+                    what,
+                    value: v.to_string(),
+                    why: "must be finite and >= 0",
+                });
+            }
+        }
+        if self.ekf.state_form != StateForm::Perturbation {
+            return Err(EstimatorError::Config {
+                what: "state_form",
+                value: "additive".into(),
+                why: "the tree of transformations perturbs each link in its own frame",
+            });
+        }
+        Ok(())
+    }
+}
+
+impl Default for TreeConfig {
+    fn default() -> Self {
+        Self::robust()
+    }
+}
 
 /// The tree of transformations (see the module docs): `tree` in the registry.
 #[derive(Debug, Clone)]
@@ -59,6 +141,10 @@ pub struct Tree {
     /// The optimistic tree: the covariance kept block-diagonal, one block per frame with its
     /// features (the robot in the last frame's).
     optimistic: bool,
+    /// When a new frame is made.
+    config: TreeConfig,
+    /// The compositions of the current state, made on demand and dropped by every change.
+    cache: std::cell::OnceCell<Chain>,
 }
 
 /// The compositions of one scan: every frame to the robot.
@@ -82,21 +168,23 @@ impl Tree {
     /// # Errors
     /// [`EstimatorError::Config`] for a bad configuration or the additive state form (links
     /// are perturbed in their own frames), or a bad initial pose.
-    pub fn new(config: EkfConfig, initial: &Gaussian<Pose2>) -> Result<Self, EstimatorError> {
-        if config.state_form != StateForm::Perturbation {
-            return Err(EstimatorError::Config {
-                what: "state_form",
-                value: "additive".into(),
-                why: "the tree of transformations perturbs each link in its own frame",
-            });
-        }
+    pub fn new(config: TreeConfig, initial: &Gaussian<Pose2>) -> Result<Self, EstimatorError> {
+        config.validate()?;
         Ok(Self {
-            filter: SpMapFilter::new(initial, &config, BasePolicy::World)?,
+            filter: SpMapFilter::new(initial, &config.ekf, BasePolicy::World)?,
             name: "tree",
             frames: Vec::new(),
             frame_of: HashMap::new(),
-            optimistic: false,
+            optimistic: config.optimistic,
+            config,
+            cache: std::cell::OnceCell::new(),
         })
+    }
+
+    /// The configuration.
+    #[must_use]
+    pub fn config(&self) -> TreeConfig {
+        TreeConfig { optimistic: self.optimistic, ..self.config }
     }
 
     /// The optimistic tree of transformations (the paper's Section 3.4): after every
@@ -160,8 +248,17 @@ impl Tree {
             .ok_or(EstimatorError::UnknownFeature(id))
     }
 
+    /// The compositions of the current state (cached until the state changes).
+    fn chain(&self) -> Result<&Chain, EstimatorError> {
+        if let Some(c) = self.cache.get() {
+            return Ok(c);
+        }
+        let c = self.compute_chain()?;
+        Ok(self.cache.get_or_init(|| c))
+    }
+
     /// The compositions of every frame to the robot, with their covariances (`O(m²)`).
-    fn chain(&self) -> Result<Chain, EstimatorError> {
+    fn compute_chain(&self) -> Result<Chain, EstimatorError> {
         let m = self.frames.len();
         let mut offsets = Vec::with_capacity(m + 1);
         let mut links = Vec::with_capacity(m + 1);
@@ -207,14 +304,24 @@ impl Tree {
         Ok((c.poses[0], c.sigma[0]))
     }
 
-    /// Adds `observations` as new features in a new frame at the robot.
-    fn add_in_new_frame(
+    /// Adds `observations` as new features: in a new frame at the robot (the first time, and
+    /// whenever the robot is far enough from the last frame), otherwise in the last frame.
+    /// Returns them and whether a frame was made.
+    fn add_features(
         &mut self,
         observations: &[Observation],
         to_add: &[usize],
-    ) -> Result<Vec<(usize, FeatureId)>, EstimatorError> {
-        let frame = self.filter.push_robot_as_frame()?;
-        self.frames.push(frame);
+    ) -> Result<(Vec<(usize, FeatureId)>, bool), EstimatorError> {
+        self.cache.take();
+        let robot = self.filter.robot_estimate();
+        let c = &self.config;
+        let new_frame = self.frames.is_empty()
+            || robot.x.hypot(robot.y) >= c.min_frame_distance
+            || robot.theta.abs() >= c.min_frame_rotation;
+        if new_frame {
+            let frame = self.filter.push_robot_as_frame()?;
+            self.frames.push(frame);
+        }
         let k = self.frames.len() - 1;
         let mut added = Vec::with_capacity(to_add.len());
         for &i in to_add {
@@ -222,7 +329,7 @@ impl Tree {
             self.frame_of.insert(id, k);
             added.push((i, id));
         }
-        Ok(added)
+        Ok((added, new_frame))
     }
 }
 
@@ -234,6 +341,110 @@ struct TreeView<'a> {
     observations: &'a [Observation],
     /// The element index of every feature, in order.
     features: &'a [usize],
+    /// `q[a] = Σ_(i≥a) P[:, l_i] T_iᵀ` (`N x 3`, column-major, stacked by `a`): the
+    /// covariance of the state with the composition `x_FaR`'s perturbation, made on first use
+    /// by a suffix sum over the links (`O(N m)`).
+    q: std::cell::OnceCell<Vec<f64>>,
+    /// `P Hᵀ` (`N x dim`, column-major) of each pairing asked for, so that an innovation
+    /// covariance or a cross-covariance is `O(k)` in its chain's length, not `O(k²)`.
+    ph: std::cell::RefCell<HashMap<(usize, usize), std::rc::Rc<Linearized>>>,
+}
+
+impl<'a> TreeView<'a> {
+    fn new(
+        tree: &'a Tree,
+        chain: &'a Chain,
+        observations: &'a [Observation],
+        features: &'a [usize],
+    ) -> Self {
+        Self {
+            tree,
+            chain,
+            observations,
+            features,
+            q: std::cell::OnceCell::new(),
+            ph: std::cell::RefCell::new(HashMap::new()),
+        }
+    }
+
+    fn q(&self) -> &[f64] {
+        self.q.get_or_init(|| {
+            let f = &self.tree.filter;
+            let n = f.dim();
+            let links = self.chain.offsets.len();
+            let mut q = vec![0.0; links * 3 * n];
+            for a in (0..links).rev() {
+                let (o, t, base) = (self.chain.offsets[a], self.chain.transfer[a], a * 3 * n);
+                if a + 1 < links {
+                    q.copy_within((a + 1) * 3 * n..(a + 2) * 3 * n, base);
+                }
+                for r in 0..n {
+                    let p = [f.get(r, o), f.get(r, o + 1), f.get(r, o + 2)];
+                    for c in 0..3 {
+                        q[base + c * n + r] +=
+                            p[0] * t[(c, 0)] + p[1] * t[(c, 1)] + p[2] * t[(c, 2)];
+                    }
+                }
+            }
+            q
+        })
+    }
+
+    /// The pairing of observation `i` with feature `j`, linearised, with its `P Hᵀ`.
+    fn pairing(&self, i: usize, j: usize) -> Option<std::rc::Rc<Linearized>> {
+        if let Some(p) = self.ph.borrow().get(&(i, j)) {
+            return Some(p.clone());
+        }
+        let (l, blocks) = self.lin(i, j)?;
+        let a = self.frame(j)?;
+        let f = &self.tree.filter;
+        let n = f.dim();
+        let q = &self.q()[a * 3 * n..(a + 1) * 3 * n];
+        let feature = blocks.last()?;
+        let mut ph = vec![0.0; n * l.dim];
+        for d in 0..l.dim {
+            let col = &mut ph[d * n..(d + 1) * n];
+            for (r, v) in col.iter_mut().enumerate() {
+                let mut acc = 0.0;
+                for c in 0..3 {
+                    acc += q[c * n + r] * l.wrt_robot[(d, c)];
+                }
+                for k in 0..feature.dof {
+                    acc += f.get(r, feature.offset + k) * feature.jacobian[(d, k)];
+                }
+                *v = acc;
+            }
+        }
+        let p = std::rc::Rc::new(Linearized { l, blocks, ph });
+        self.ph.borrow_mut().insert((i, j), p.clone());
+        Some(p)
+    }
+
+    /// `H_a (P H_bᵀ)`: `dim_a x dim_b`, from `a`'s blocks and `b`'s `P Hᵀ` (`O(k_a)`).
+    fn h_ph(a: &Linearized, b: &Linearized, n: usize) -> Matrix3<f64> {
+        let mut out = Matrix3::zeros();
+        for d2 in 0..b.l.dim {
+            let col = &b.ph[d2 * n..(d2 + 1) * n];
+            for blk in &a.blocks {
+                for d1 in 0..a.l.dim {
+                    let mut acc = 0.0;
+                    for k in 0..blk.dof {
+                        acc += blk.jacobian[(d1, k)] * col[blk.offset + k];
+                    }
+                    out[(d1, d2)] += acc;
+                }
+            }
+        }
+        out
+    }
+}
+
+/// One pairing of a [`TreeView`], linearised: the pairing, its Jacobian blocks over the
+/// chain, and `P Hᵀ` (`N x dim`, column-major).
+struct Linearized {
+    l: MeasurementLinearization,
+    blocks: Vec<JacobianBlock>,
+    ph: Vec<f64>,
 }
 
 impl TreeView<'_> {
@@ -283,17 +494,22 @@ impl CompatibilityModel for TreeView<'_> {
     }
 
     fn innovation(&self, observation: usize, feature: usize) -> Option<Innovation> {
-        let (l, blocks) = self.lin(observation, feature)?;
-        Some(Innovation {
-            dim: l.dim,
-            h: l.h,
-            s: self.tree.filter.innovation_covariance(&blocks, &l.noise),
-        })
+        let p = self.pairing(observation, feature)?;
+        let n = self.tree.filter.dim();
+        let mut s = Self::h_ph(&p, &p, n) + p.l.noise;
+        for i in 0..3 {
+            for j in 0..3 {
+                if i >= p.l.dim || j >= p.l.dim {
+                    s[(i, j)] = 0.0;
+                }
+            }
+        }
+        Some(Innovation { dim: p.l.dim, h: p.l.h, s: symmetrize3(&s) })
     }
 
     fn cross_covariance(&self, a: Pairing, b: Pairing) -> Matrix3<f64> {
-        match (self.lin(a.observation, a.feature), self.lin(b.observation, b.feature)) {
-            (Some((_, ba)), Some((_, bb))) => self.tree.filter.cross_covariance(&ba, &bb),
+        match (self.pairing(a.observation, a.feature), self.pairing(b.observation, b.feature)) {
+            (Some(pa), Some(pb)) => Self::h_ph(&pa, &pb, self.tree.filter.dim()),
             _ => Matrix3::zeros(),
         }
     }
@@ -335,6 +551,7 @@ impl Estimator for Tree {
     }
 
     fn predict(&mut self, increment: &Pose2, q: &Matrix3<f64>) -> Result<(), EstimatorError> {
+        self.cache.take();
         self.filter.predict(increment, q)
     }
 
@@ -364,14 +581,9 @@ impl Estimator for Tree {
             .collect();
         let thresholds = self.filter.new_feature_thresholds();
         // Association, and the correction with the pairings.
-        let chain = self.chain()?;
+        let chain = self.chain()?.clone();
         let (hyp, batch) = {
-            let view = TreeView {
-                tree: self,
-                chain: &chain,
-                observations: &observations,
-                features: &features,
-            };
+            let view = TreeView::new(self, &chain, &observations, &features);
             let mut hyp = associator.associate(&view)?;
             check_hypothesis(&hyp, observations.len(), features.len())?;
             if let (0, Some(t), true, true) =
@@ -394,13 +606,14 @@ impl Estimator for Tree {
         };
         let mut report = UpdateReport::default();
         if !batch.is_empty() {
+            self.cache.take();
             let (nis, dof) = self.filter.correct(&batch)?;
             report.nis = nis;
             report.nis_dof = dof;
             self.drop_cross_frame_blocks()?;
         }
         // The geometric update of the paired segments, seen from the corrected chain.
-        let chain = if batch.is_empty() { chain } else { self.chain()? };
+        let chain = if batch.is_empty() { chain } else { self.chain()?.clone() };
         for p in hyp.pairs() {
             let e = features[p.feature];
             let id = self.filter.elements()[e].id;
@@ -415,12 +628,7 @@ impl Estimator for Tree {
         // guard) not compatible with a mapped feature after the correction.
         let mut to_add = Vec::new();
         {
-            let view = TreeView {
-                tree: self,
-                chain: &chain,
-                observations: &observations,
-                features: &features,
-            };
+            let view = TreeView::new(self, &chain, &observations, &features);
             let guard = thresholds.filter(|_| hyp.num_paired() > 0 || config.guard_unpaired_scans);
             for i in hyp.unpaired() {
                 let obs = &observations[i];
@@ -441,9 +649,11 @@ impl Estimator for Tree {
             }
         }
         if !to_add.is_empty() {
-            report.added = self.add_in_new_frame(&observations, &to_add)?;
-            report.base_changed = true;
+            let (added, new_frame) = self.add_features(&observations, &to_add)?;
+            report.added = added;
+            report.base_changed = new_frame;
             self.drop_cross_frame_blocks()?;
+            self.cache.take();
         }
         Ok(report)
     }
@@ -549,6 +759,7 @@ impl Estimator for Tree {
         if !self.frame_of.contains_key(&id) {
             return Err(EstimatorError::UnknownFeature(id));
         }
+        self.cache.take();
         self.filter.remove(id)?;
         self.frame_of.remove(&id);
         Ok(())
@@ -571,7 +782,7 @@ mod tests {
     #[test]
     fn the_chain_blocks_are_the_chain_linearisation() {
         let start = Gaussian::new(Pose2::IDENTITY, Matrix3::identity() * 1e-4).expect("valid");
-        let mut tree = Tree::new(EkfConfig::paper(), &start).expect("tree");
+        let mut tree = Tree::new(TreeConfig::paper(), &start).expect("tree");
         let r = nalgebra::Matrix2::new(1e-4, 0.0, 0.0, 4e-5);
         let wall = |robot: &Pose2, w: &Pose2, id| {
             let seg = Segment::new(robot.between(w), -2.0, 2.0).expect("segment");
@@ -589,12 +800,12 @@ mod tests {
             tree.predict(&u, &q).expect("predict");
         }
         assert_eq!(tree.num_frames(), 3);
-        let chain = tree.chain().expect("chain");
+        let chain = tree.chain().expect("chain").clone();
         let features: Vec<usize> = (0..tree.filter.elements().len())
             .filter(|&e| tree.filter.elements()[e].is_feature())
             .collect();
         let obs = [wall(&truth, &walls[0], 1)];
-        let view = TreeView { tree: &tree, chain: &chain, observations: &obs, features: &features };
+        let view = TreeView::new(&tree, &chain, &obs, &features);
         let (l, blocks) = view.lin(0, 0).expect("pairs");
         // The first wall is in F1: its chain is x_F1F2, x_F2F3, x_F3R.
         let links: Vec<Pose2> = tree.frames[1..]

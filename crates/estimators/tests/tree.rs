@@ -3,7 +3,7 @@
 //! created as Fig. 12 says.
 
 use segslam_association::KnownCorrespondences;
-use segslam_estimators::{EkfConfig, Estimator, GlobalEkf, Tree};
+use segslam_estimators::{EkfConfig, Estimator, GlobalEkf, Tree, TreeConfig};
 use segslam_geometry::nalgebra::{Matrix2, Matrix3, Vector2};
 use segslam_geometry::{Gaussian, Observation, Pose2, Segment};
 
@@ -43,7 +43,7 @@ fn linear_points_run() -> (Gaussian<Pose2>, Matrix3<f64>, Vec<(Option<Pose2>, Ve
 #[test]
 fn the_tree_is_the_full_ekf_where_the_model_is_linear() {
     let (start, q, steps) = linear_points_run();
-    let mut tree = Tree::new(EkfConfig::paper(), &start).expect("tree");
+    let mut tree = Tree::new(TreeConfig::paper(), &start).expect("tree");
     let mut ekf = GlobalEkf::new(EkfConfig::paper(), &start).expect("ekf");
     let mut frames_expected = 0;
     for (read, seen) in &steps {
@@ -97,7 +97,9 @@ fn walls_mapped_in_old_frames_are_measured_through_the_chain_and_agree_with_the_
     ];
     let start = Gaussian::new(Pose2::IDENTITY, Matrix3::zeros()).expect("valid");
     let q = Matrix3::from_diagonal(&[1e-4, 1e-4, 1e-5].into());
-    let mut tree = Tree::new(EkfConfig::robust(), &start).expect("tree");
+    let mut tree =
+        Tree::new(TreeConfig { ekf: EkfConfig::robust(), ..TreeConfig::paper() }, &start)
+            .expect("tree");
     let mut ekf = GlobalEkf::new(EkfConfig::robust(), &start).expect("ekf");
     let mut truth = Pose2::IDENTITY;
     for step in 0..30 {
@@ -131,8 +133,9 @@ fn walls_mapped_in_old_frames_are_measured_through_the_chain_and_agree_with_the_
 #[test]
 fn the_optimistic_tree_keeps_one_covariance_block_per_frame() {
     let (start, q, steps) = linear_points_run();
-    let mut tree = Tree::new(EkfConfig::paper(), &start).expect("tree").optimistic(true);
-    let mut full = Tree::new(EkfConfig::paper(), &start).expect("tree");
+    let mut tree =
+        Tree::new(TreeConfig { optimistic: true, ..TreeConfig::paper() }, &start).expect("tree");
+    let mut full = Tree::new(TreeConfig::paper(), &start).expect("tree");
     for (read, seen) in &steps {
         if let Some(read) = read {
             tree.predict(read, &q).expect("predict");

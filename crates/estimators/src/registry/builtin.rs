@@ -3,7 +3,7 @@
 use super::{BuildContext, Capabilities, NoParams, Params, Registration};
 use crate::{
     DeadReckoning, EkfConfig, GlobalEkf, LocalEkf, LocalMaps, LocalMapsConfig, Robocentric,
-    ShapeEkf, ShapeEkfConfig, Tree,
+    ShapeEkf, ShapeEkfConfig, Tree, TreeConfig,
 };
 
 /// Every estimator of this crate, registered: **the one place a new built-in estimator is
@@ -111,8 +111,8 @@ pub fn builtin_registrations() -> Vec<Registration> {
              added, features in their frame, measured through the chain of links to the \
              robot (Section 3.4, Eq. 31), full covariance",
             Capabilities::SPMAP_EKF,
-            Params::new(EkfConfig::robust()).variant("paper", EkfConfig::paper()),
-            |c: &EkfConfig, ctx: &BuildContext<'_>| {
+            Params::new(TreeConfig::robust()).variant("paper", TreeConfig::paper()),
+            |c: &TreeConfig, ctx: &BuildContext<'_>| {
                 Ok(Box::new(Tree::new(*c, ctx.initial)?.named(ctx.name)))
             },
         ),
@@ -122,9 +122,10 @@ pub fn builtin_registrations() -> Vec<Registration> {
              frames dropped after every update, one block per frame with its features \
              (Section 3.4)",
             Capabilities::SPMAP_EKF.with_approximate_covariance(),
-            Params::new(EkfConfig::robust()).variant("paper", EkfConfig::paper()),
-            |c: &EkfConfig, ctx: &BuildContext<'_>| {
-                Ok(Box::new(Tree::new(*c, ctx.initial)?.optimistic(true).named(ctx.name)))
+            Params::new(TreeConfig { optimistic: true, ..TreeConfig::robust() })
+                .variant("paper", TreeConfig { optimistic: true, ..TreeConfig::paper() }),
+            |c: &TreeConfig, ctx: &BuildContext<'_>| {
+                Ok(Box::new(Tree::new(*c, ctx.initial)?.named(ctx.name)))
             },
         ),
     ]

@@ -4,7 +4,7 @@
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use crate::{EkfConfig, EstimatorError, LocalMapsConfig, ShapeEkfConfig};
+use crate::{EkfConfig, EstimatorError, LocalMapsConfig, ShapeEkfConfig, TreeConfig};
 
 /// The parameters of a registered estimator: a serde configuration (every field optional
 /// with `#[serde(default)]`, unknown fields refused with `#[serde(deny_unknown_fields)]`, as
@@ -50,6 +50,20 @@ impl EstimatorParams for EkfConfig {
 impl EstimatorParams for ShapeEkfConfig {
     fn validate(&self) -> Result<(), EstimatorError> {
         ShapeEkfConfig::validate(self)
+    }
+
+    fn ekf(&self) -> Option<EkfConfig> {
+        Some(self.ekf)
+    }
+
+    fn set_ekf(&mut self, ekf: EkfConfig) {
+        self.ekf = ekf;
+    }
+}
+
+impl EstimatorParams for TreeConfig {
+    fn validate(&self) -> Result<(), EstimatorError> {
+        TreeConfig::validate(self)
     }
 
     fn ekf(&self) -> Option<EkfConfig> {
