@@ -40,7 +40,7 @@ use serde::{Deserialize, Serialize};
 use crate::checks::{check_observation, perturbation_to_additive, symmetrize3};
 use crate::filter::{
     BasePolicy, JacobianBlock, MeasurementBatch, SpMapFilter, check_hypothesis, overlap_gate,
-    recover,
+    recover, with_model_noise,
 };
 use crate::{
     CovarianceHealth, EkfConfig, Estimator, EstimatorError, FeatureId, MapFeature,
@@ -564,18 +564,7 @@ impl Estimator for Tree {
             check_observation(obs)?;
         }
         let config = *self.filter.config();
-        let [sy, st] = config.segment_model_noise;
-        let observations: Vec<Observation> = observations
-            .iter()
-            .map(|o| {
-                let mut o = *o;
-                if o.kind == FeatureKind::Segment {
-                    o.cov[(0, 0)] += sy * sy;
-                    o.cov[(1, 1)] += st * st;
-                }
-                o
-            })
-            .collect();
+        let observations = with_model_noise(observations, config.segment_model_noise);
         let features: Vec<usize> = (0..self.filter.elements().len())
             .filter(|&e| self.filter.elements()[e].is_feature())
             .collect();

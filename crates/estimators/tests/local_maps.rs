@@ -12,41 +12,14 @@ use segslam_estimators::{
 use segslam_geometry::nalgebra::{Matrix2, Matrix3, Vector2};
 use segslam_geometry::{FeatureKind, Gaussian, Observation, Pose2, Segment, pairing_constraint};
 
-/// One step of a run: the odometry reading (none at the first step) and the observations.
-type Step = (Option<Pose2>, Vec<Observation>);
+mod common;
 
-/// The linear case of the joining tests: points seen from a robot whose heading is known
-/// exactly (every model linear), 16 steps of noisy odometry. Returns the start, the odometry
-/// noise and, per step, the odometry reading (none at the first) and the observations (ids
-/// are the landmarks').
+use common::Step;
+
+/// The linear case of the joining tests: 10 landmarks 0.8 m apart, 16 steps (see
+/// [`common::linear_points_run`]).
 fn linear_points_run() -> (Gaussian<Pose2>, Matrix3<f64>, Vec<Step>) {
-    let start = Gaussian::new(Pose2::IDENTITY, Matrix3::from_diagonal(&[1e-2, 1e-2, 0.0].into()))
-        .expect("valid");
-    let r = Matrix2::from_diagonal(&[1e-3, 2e-3].into());
-    let q = Matrix3::from_diagonal(&[4e-4, 1e-4, 0.0].into());
-    let landmarks: Vec<Vector2<f64>> = (0..10)
-        .map(|i| Vector2::new(0.8 * f64::from(i), if i % 2 == 0 { 2.0 } else { -1.5 }))
-        .collect();
-    let mut truth = Pose2::IDENTITY;
-    let mut steps = Vec::new();
-    for step in 0..16 {
-        let read = (step > 0).then(|| {
-            let u = Pose2::new(0.4, 0.02 * f64::from(step % 3), 0.0);
-            truth = truth.compose(&u);
-            Pose2::new(u.x + 0.01, u.y - 0.005, 0.0)
-        });
-        let seen: Vec<Observation> = landmarks
-            .iter()
-            .enumerate()
-            .filter(|(_, l)| (*l - truth.translation()).norm() < 3.0)
-            .map(|(i, l)| {
-                let z = truth.inverse_transform_point(l) + Vector2::new(0.01, -0.02);
-                Observation::point(&z, &r).expect("valid").with_id(i as u64)
-            })
-            .collect();
-        steps.push((read, seen));
-    }
-    (start, q, steps)
+    common::linear_points_run(10, 16, 0.8)
 }
 
 /// The local-map configuration of the linear case: a local map full every 1.2 m.

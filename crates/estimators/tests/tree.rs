@@ -4,40 +4,14 @@
 
 use segslam_association::KnownCorrespondences;
 use segslam_estimators::{EkfConfig, Estimator, GlobalEkf, Tree, TreeConfig};
-use segslam_geometry::nalgebra::{Matrix2, Matrix3, Vector2};
+use segslam_geometry::nalgebra::{Matrix2, Matrix3};
 use segslam_geometry::{Gaussian, Observation, Pose2, Segment};
 
-/// Points seen from a robot whose heading is known exactly (every model linear): the start,
-/// the odometry noise and, per step, the odometry reading and the observations.
-#[allow(clippy::type_complexity)]
-fn linear_points_run() -> (Gaussian<Pose2>, Matrix3<f64>, Vec<(Option<Pose2>, Vec<Observation>)>) {
-    let start = Gaussian::new(Pose2::IDENTITY, Matrix3::from_diagonal(&[1e-2, 1e-2, 0.0].into()))
-        .expect("valid");
-    let r = Matrix2::from_diagonal(&[1e-3, 2e-3].into());
-    let q = Matrix3::from_diagonal(&[4e-4, 1e-4, 0.0].into());
-    let landmarks: Vec<Vector2<f64>> = (0..12)
-        .map(|i| Vector2::new(0.7 * f64::from(i), if i % 2 == 0 { 2.0 } else { -1.5 }))
-        .collect();
-    let mut truth = Pose2::IDENTITY;
-    let mut steps = Vec::new();
-    for step in 0..20 {
-        let read = (step > 0).then(|| {
-            let u = Pose2::new(0.4, 0.02 * f64::from(step % 3), 0.0);
-            truth = truth.compose(&u);
-            Pose2::new(u.x + 0.01, u.y - 0.005, 0.0)
-        });
-        let seen: Vec<Observation> = landmarks
-            .iter()
-            .enumerate()
-            .filter(|(_, l)| (*l - truth.translation()).norm() < 3.0)
-            .map(|(i, l)| {
-                let z = truth.inverse_transform_point(l) + Vector2::new(0.01, -0.02);
-                Observation::point(&z, &r).expect("valid").with_id(i as u64)
-            })
-            .collect();
-        steps.push((read, seen));
-    }
-    (start, q, steps)
+mod common;
+
+/// The linear case: 12 landmarks 0.7 m apart, 20 steps.
+fn linear_points_run() -> (Gaussian<Pose2>, Matrix3<f64>, Vec<common::Step>) {
+    common::linear_points_run(12, 20, 0.7)
 }
 
 #[test]

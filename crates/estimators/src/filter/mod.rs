@@ -81,7 +81,7 @@ pub use join::{Fusion, JoinReport, MAX_JOIN_PASSES};
 pub use perfect::PerfectOutcome;
 pub use rows::{JacobianBlock, MeasurementBatch, MeasurementRef};
 pub use update::Association;
-pub(crate) use update::recover;
+pub(crate) use update::{recover, with_model_noise};
 pub(crate) use view::{check_hypothesis, overlap_gate};
 
 /// What a state element is.

@@ -94,24 +94,7 @@ impl SpMapFilter {
             check_observation(obs)?;
             super::state_form::check_kind(self.config.state_form, obs.kind)?;
         }
-        let [sy, st] = self.config.segment_model_noise;
-        let observations: Cow<'o, [Observation]> = if sy > 0.0 || st > 0.0 {
-            Cow::Owned(
-                observations
-                    .iter()
-                    .map(|o| {
-                        let mut o = *o;
-                        if o.kind == FeatureKind::Segment {
-                            o.cov[(0, 0)] += sy * sy;
-                            o.cov[(1, 1)] += st * st;
-                        }
-                        o
-                    })
-                    .collect(),
-            )
-        } else {
-            Cow::Borrowed(observations)
-        };
+        let observations = with_model_noise(observations, self.config.segment_model_noise);
         let mut features = std::mem::take(&mut self.feature_buf);
         features.clear();
         features.extend((0..self.elements.len()).filter(|&i| self.elements[i].is_feature()));
@@ -328,4 +311,29 @@ pub(crate) fn recover(
         joint_distance: joint.distance,
         nodes: 0,
     })
+}
+
+/// `observations` with the segments' model noise `[σ_y, σ_θ]` added to their covariance
+/// ([`EkfConfig::segment_model_noise`](crate::EkfConfig::segment_model_noise)); borrowed
+/// unchanged when it is zero.
+pub(crate) fn with_model_noise(
+    observations: &[Observation],
+    [sy, st]: [f64; 2],
+) -> Cow<'_, [Observation]> {
+    if sy <= 0.0 && st <= 0.0 {
+        return Cow::Borrowed(observations);
+    }
+    Cow::Owned(
+        observations
+            .iter()
+            .map(|o| {
+                let mut o = *o;
+                if o.kind == FeatureKind::Segment {
+                    o.cov[(0, 0)] += sy * sy;
+                    o.cov[(1, 1)] += st * st;
+                }
+                o
+            })
+            .collect(),
+    )
 }
