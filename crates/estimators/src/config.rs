@@ -77,6 +77,12 @@ pub struct EkfConfig {
     /// exact lines. On the first 1500 scans of intel, JCBB at 99.9 %, `[0.02, 0.5°]` maps
     /// 176 segments where `[0, 0]` maps 757 (`docs/architecture.md`, estimators).
     pub segment_model_noise: [f64; 2],
+    /// Where the Jacobians are evaluated: at the newest estimates (the standard EKF, the
+    /// default), at first estimates (FEJ-EKF) or projected to keep the unobservable
+    /// directions (OC-EKF); see [`Linearization`](crate::Linearization). The two fixes need
+    /// the world as the base ([`BasePolicy::World`](crate::BasePolicy::World)) and no
+    /// [`reset`](Self::reset).
+    pub linearization: crate::Linearization,
 }
 
 impl EkfConfig {
@@ -97,6 +103,7 @@ impl EkfConfig {
             new_feature_confidence: None,
             guard_unpaired_scans: true,
             segment_model_noise: [0.0, 0.0],
+            linearization: crate::Linearization::Standard,
         }
     }
 
@@ -123,11 +130,26 @@ impl EkfConfig {
         Self { state_form: StateForm::Additive, ..Self::paper() }
     }
 
+    /// The same configuration with the Jacobians evaluated as `linearization` says.
+    #[must_use]
+    pub fn with_linearization(self, linearization: crate::Linearization) -> Self {
+        Self { linearization, ..self }
+    }
+
     /// Checks every field.
     ///
     /// # Errors
     /// [`EstimatorError::Config`] naming the bad field.
     pub fn validate(&self) -> Result<(), EstimatorError> {
+        if self.reset && self.linearization.keeps_anchors() {
+            return Err(EstimatorError::Config {
+                what: "reset",
+                value: "true".into(),
+                why: "the reset turns every element's covariance after a correction, which \
+                      moves the nullspace that first-estimates and observability-constrained \
+                      Jacobians keep: use one or the other",
+            });
+        }
         non_negative("segment_overlap_margin", self.segment_overlap_margin)?;
         non_negative("segment_overlap_sigmas", self.segment_overlap_sigmas)?;
         non_negative("min_new_segment_length", self.min_new_segment_length)?;

@@ -188,8 +188,8 @@ pub use error::EstimatorError;
 pub use estimator::{Estimator, FeatureId, MapFeature, StepInput, UpdateReport};
 pub use estimator_config::EstimatorConfig;
 pub use filter::{
-    BasePolicy, Element, ElementRole, Fusion, JacobianBlock, JoinReport, MAX_JOIN_PASSES,
-    MeasurementBatch, PerfectOutcome, SpMapFilter,
+    BasePolicy, Element, ElementRole, Fusion, JacobianBlock, JoinReport, Linearization,
+    MAX_JOIN_PASSES, MeasurementBatch, PerfectOutcome, SpMapFilter,
 };
 pub use frames::{BaseChange, change_of_base};
 pub use global_ekf::GlobalEkf;

@@ -174,6 +174,7 @@ impl LocalMaps {
     /// [`EstimatorError::Config`] for a bad configuration, `NonFinite` or
     /// `NotPositiveDefinite` for a bad initial pose or covariance.
     pub fn new(config: LocalMapsConfig, initial: &Gaussian<Pose2>) -> Result<Self, EstimatorError> {
+        crate::filter::refuse_anchors(&config.ekf, "map joining")?;
         config.validate()?;
         let global = SpMapFilter::new(initial, &config.ekf, BasePolicy::World)?;
         let gates = if config.local_shape_constraints {

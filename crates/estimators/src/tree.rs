@@ -170,6 +170,7 @@ impl Tree {
     /// are perturbed in their own frames), or a bad initial pose.
     pub fn new(config: TreeConfig, initial: &Gaussian<Pose2>) -> Result<Self, EstimatorError> {
         config.validate()?;
+        crate::filter::refuse_anchors(&config.ekf, "the tree of transformations")?;
         Ok(Self {
             filter: SpMapFilter::new(initial, &config.ekf, BasePolicy::World)?,
             name: "tree",

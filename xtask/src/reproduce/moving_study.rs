@@ -9,7 +9,9 @@
 //! `MOVING`.
 
 use anyhow::Result;
-use segslam_estimators::{Estimator, EstimatorConfig, MeasurementForm, Registry, StateForm};
+use segslam_estimators::{
+    Estimator, EstimatorConfig, Linearization, MeasurementForm, Registry, StateForm,
+};
 use segslam_eval::nees::{MonteCarloNees, median, pose_nees, single_run_bound};
 use segslam_geometry::{Gaussian, Pose2};
 use segslam_sim::consistency::{MovingConfig, NormalisedNoise, moving_robot};
@@ -28,38 +30,71 @@ struct Curve {
     legend: &'static str,
     /// The registered estimator that draws it.
     estimator: &'static str,
+    /// Where its Jacobians are evaluated (the EKFs' configuration).
+    linearization: Linearization,
 }
 
-/// The curves of the moving experiment, in the paper's order.
-const MOVING: [Curve; 3] = [
-    Curve { label: "odometry", legend: "Odometry", estimator: "odometry" },
-    Curve { label: "global_ekf", legend: "Global EKF", estimator: "ekf" },
-    Curve { label: "local_ekf", legend: "Local EKF", estimator: "local-ekf" },
+/// The curves of the moving experiment: the paper's, then the modern consistency fixes
+/// (first-estimates Jacobians, the observability-constrained EKF) on the global EKF.
+const MOVING: [Curve; 5] = [
+    Curve {
+        label: "odometry",
+        legend: "Odometry",
+        estimator: "odometry",
+        linearization: Linearization::Standard,
+    },
+    Curve {
+        label: "global_ekf",
+        legend: "Global EKF",
+        estimator: "ekf",
+        linearization: Linearization::Standard,
+    },
+    Curve {
+        label: "local_ekf",
+        legend: "Local EKF",
+        estimator: "local-ekf",
+        linearization: Linearization::Standard,
+    },
+    Curve {
+        label: "fej_ekf",
+        legend: "FEJ-EKF",
+        estimator: "ekf-fej",
+        linearization: Linearization::FirstEstimates,
+    },
+    Curve {
+        label: "oc_ekf",
+        legend: "OC-EKF",
+        estimator: "ekf-oc",
+        linearization: Linearization::ObservabilityConstrained,
+    },
 ];
 
 /// The configuration of the registered estimator `estimator` in the moving experiment: the
 /// EKFs with the paper's configuration, the measurement equation `form` and the state form
 /// `state_form` ([`config`]), dead reckoning with its (empty) defaults.
 fn moving_config(
-    estimator: &str,
+    curve: &Curve,
     form: MeasurementForm,
     state_form: StateForm,
 ) -> Result<EstimatorConfig> {
-    Ok(match estimator {
+    Ok(match curve.estimator {
         "odometry" => EstimatorConfig::from_name("odometry")?,
-        ekf => EstimatorConfig::new(ekf, &config(form, state_form))?,
+        ekf => EstimatorConfig::new(
+            ekf,
+            &config(form, state_form).with_linearization(curve.linearization),
+        )?,
     })
 }
 
 /// The registered estimator `estimator`, configured for the moving experiment
 /// ([`moving_config`]), with the robot at `initial`.
 fn moving_estimator(
-    estimator: &str,
+    curve: &Curve,
     form: MeasurementForm,
     state_form: StateForm,
     initial: &Gaussian<Pose2>,
 ) -> Result<Box<dyn Estimator>> {
-    Ok(Registry::builtin().build(&moving_config(estimator, form, state_form)?, initial)?)
+    Ok(Registry::builtin().build(&moving_config(curve, form, state_form)?, initial)?)
 }
 
 /// One estimator's run: the robot after every step (index 0 = after the first observation,
@@ -90,8 +125,10 @@ fn form_index(form: MeasurementForm) -> usize {
 impl MovingStudy {
     pub(super) fn compute(sizes: &Sizes, state_form: StateForm) -> Result<Self> {
         let cfg = MovingConfig { steps: sizes.moving_steps, ..MovingConfig::paper() };
-        let mut traces: [Vec<Vec<MovingTrace>>; 2] =
-            [(0..3).map(|_| Vec::new()).collect(), (0..3).map(|_| Vec::new()).collect()];
+        let mut traces: [Vec<Vec<MovingTrace>>; 2] = [
+            MOVING.iter().map(|_| Vec::new()).collect(),
+            MOVING.iter().map(|_| Vec::new()).collect(),
+        ];
         let mut truth = Vec::new();
         for r in 0..sizes.runs {
             let noise = NormalisedNoise::draw(sizes.seed, r as u64, sizes.moving_steps + 1);
@@ -101,8 +138,7 @@ impl MovingStudy {
             }
             for form in [MeasurementForm::Implicit, MeasurementForm::Explicit] {
                 for (e, curve) in MOVING.iter().enumerate() {
-                    let mut est =
-                        moving_estimator(curve.estimator, form, state_form, &run.initial())?;
+                    let mut est = moving_estimator(curve, form, state_form, &run.initial())?;
                     let mut robot = trace(est.as_mut(), &run)?;
                     robot.remove(0);
                     let nees = robot
@@ -331,6 +367,12 @@ mod tests {
         let nees = |e: &str| s[e]["final_median_nees"].as_f64().expect("num");
         assert!(nees("global_ekf") > 7.81, "{}", nees("global_ekf"));
         assert!(nees("local_ekf") < 7.81, "{}", nees("local_ekf"));
+        // The modern fixes follow the local reference, not the global EKF: an angular
+        // variance that keeps growing, a NEES below the bound.
+        for fixed in ["fej_ekf", "oc_ekf"] {
+            assert!(nees(fixed) < 7.81, "{fixed}: {}", nees(fixed));
+            assert!(var(fixed) > 1.5 * var("global_ekf"), "{fixed}: {}", var(fixed));
+        }
         assert_eq!(s["global_ekf"]["median_nees"].as_array().expect("series").len(), 400);
         let fig = mv.fig7(MeasurementForm::Explicit).expect("figure");
         assert_eq!(fig.name, "fig7_explicit");
@@ -350,7 +392,7 @@ mod tests {
         for form in [MeasurementForm::Implicit, MeasurementForm::Explicit] {
             // The configuration reads back exactly as the one given.
             let sf = StateForm::Perturbation;
-            let c = moving_config("ekf", form, sf).expect("config");
+            let c = moving_config(&MOVING[1], form, sf).expect("config");
             assert_eq!(c.params_as::<EkfConfig>().expect("typed"), config(form, sf));
             assert_eq!(config(form, sf), EkfConfig { measurement: form, ..EkfConfig::paper() });
             let direct: [Box<dyn Estimator>; 3] = [
@@ -359,8 +401,7 @@ mod tests {
                 Box::new(LocalEkf::new(config(form, sf), &run.initial()).expect("builds")),
             ];
             for (curve, mut direct) in MOVING.iter().zip(direct) {
-                let mut est =
-                    moving_estimator(curve.estimator, form, sf, &run.initial()).expect("builds");
+                let mut est = moving_estimator(curve, form, sf, &run.initial()).expect("builds");
                 assert_eq!(est.name(), curve.estimator);
                 for s in &run.steps {
                     let input = StepInput {
@@ -375,8 +416,9 @@ mod tests {
                 }
             }
         }
+        let wrong = Curve { estimator: "global_ekf", ..MOVING[1] };
         let bad = moving_estimator(
-            "global_ekf",
+            &wrong,
             MeasurementForm::Implicit,
             StateForm::Perturbation,
             &run.initial(),

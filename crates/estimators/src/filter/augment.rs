@@ -37,6 +37,7 @@ impl SpMapFilter {
     /// [`EstimatorError::Unsupported`] for the additive state form (the robot's perturbation
     /// there is not a frame's).
     pub(crate) fn push_robot_as_frame(&mut self) -> Result<FeatureId, EstimatorError> {
+        self.standard_linearization_only("a new frame at the robot")?;
         if self.config.state_form != StateForm::Perturbation {
             return Err(EstimatorError::Unsupported {
                 estimator: "tree",
@@ -94,6 +95,7 @@ impl SpMapFilter {
                 obs.kind,
             ),
         };
+        let g_r = g_r * self.robot_anchor_map();
         let (n, d) = (self.dim(), jac.dof);
         self.grow(d);
         for c in 0..n {
@@ -113,6 +115,9 @@ impl SpMapFilter {
         }
         let id = FeatureId(self.next_id);
         self.next_id += 1;
+        if self.config.linearization.keeps_anchors() {
+            self.anchors.insert(id, jac.world_from_feature);
+        }
         self.elements.push(Element {
             kind: obs.kind,
             estimate: jac.world_from_feature,
@@ -164,6 +169,9 @@ impl SpMapFilter {
                 kept.push(e);
             }
         }
+        for id in ids {
+            self.anchors.remove(id);
+        }
         self.touch();
         let m = keep.len();
         let p = Mat::from_fn(m, m, |i, j| self.get(keep[i], keep[j]));
@@ -188,6 +196,7 @@ impl SpMapFilter {
     /// [`EstimatorError::Unsupported`] for the additive state form or a filter with no world
     /// frame element; [`EstimatorError::Diverged`] for a non-finite result.
     pub fn rebase_to_world(&mut self) -> Result<(), EstimatorError> {
+        self.standard_linearization_only("a change of base")?;
         let unsupported = |what: &str| EstimatorError::Unsupported {
             estimator: "the change of base to the world",
             what: what.into(),
@@ -264,6 +273,7 @@ impl SpMapFilter {
     /// # Errors
     /// [`EstimatorError::Diverged`] for a non-finite result.
     pub fn change_base_to_robot(&mut self) -> Result<(), EstimatorError> {
+        self.standard_linearization_only("a change of base")?;
         self.sync_upper();
         self.touch();
         let n = self.dim();

@@ -72,6 +72,10 @@ impl SpMapFilter {
         self.set(o, o, block[(0, 0)]);
         self.set(o + 1, o + 1, block[(1, 1)]);
         self.set(o + 1, o, 0.5 * (block[(0, 1)] + block[(1, 0)]));
+        if let Some(anchor) = self.anchors.get_mut(&el.id) {
+            // The same line in the slid frame: its nullspace rows change as the covariance's.
+            *anchor = anchor.compose(&slide);
+        }
         let el = &mut self.elements[e];
         el.estimate = el.estimate.compose(&slide);
         el.extent = Some((a - t, b - t));

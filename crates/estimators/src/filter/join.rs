@@ -77,6 +77,7 @@ impl SpMapFilter {
         &mut self,
         local: &SpMapFilter,
     ) -> Result<Vec<(FeatureId, FeatureId)>, EstimatorError> {
+        self.standard_linearization_only("map joining")?;
         let unsupported = |what: &str| EstimatorError::Unsupported {
             estimator: "map joining",
             what: what.into(),

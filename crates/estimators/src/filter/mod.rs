@@ -56,12 +56,14 @@ mod augment;
 mod correct;
 mod extents;
 mod join;
+pub mod observability;
 mod perfect;
 pub mod rows;
 mod state_form;
 mod update;
 mod view;
 
+use std::collections::HashMap;
 use std::sync::OnceLock;
 
 use faer::{Mat, MatRef};
@@ -74,15 +76,28 @@ use crate::checks::{
     perturbation_to_additive, symmetrize3,
 };
 use crate::frames::change_of_base;
-use crate::measurement::{MeasurementLinearization, linearize_pairing};
+use crate::measurement::{MeasurementForm, MeasurementLinearization, linearize_pairing};
 use crate::{CovarianceHealth, EkfConfig, EstimatorError, FeatureId, MapFeature, StateForm};
 
 pub use join::{Fusion, JoinReport, MAX_JOIN_PASSES};
+pub use observability::Linearization;
 pub use perfect::PerfectOutcome;
 pub use rows::{JacobianBlock, MeasurementBatch, MeasurementRef};
 pub use update::Association;
 pub(crate) use update::{recover, with_model_noise};
 pub(crate) use view::{check_hypothesis, overlap_gate};
+
+/// Refuses a configuration with first-estimates or observability-constrained Jacobians for
+/// an estimator (`what`) that does not keep them yet.
+pub(crate) fn refuse_anchors(config: &EkfConfig, what: &str) -> Result<(), EstimatorError> {
+    if config.linearization.keeps_anchors() {
+        return Err(EstimatorError::Unsupported {
+            estimator: "the EKF core",
+            what: format!("{:?} Jacobians with {what}", config.linearization),
+        });
+    }
+    Ok(())
+}
 
 /// What a state element is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -181,6 +196,12 @@ pub struct SpMapFilter {
     /// `χ²(d, new_feature_confidence)` for `d = 1, 2, 3`.
     new_feature_thresholds: Option<[f64; 3]>,
     next_id: u64,
+    /// With [`Linearization::FirstEstimates`] or [`Linearization::ObservabilityConstrained`]:
+    /// the robot's anchor, its estimate after the last prediction (`x̂_R(k|k−1)`), where
+    /// the nullspace the filter carries sits for the robot.
+    robot_anchor: Pose2,
+    /// The features' anchors (their first estimates), likewise; empty for the standard EKF.
+    anchors: HashMap<FeatureId, Pose2>,
 }
 
 impl SpMapFilter {
@@ -198,6 +219,16 @@ impl SpMapFilter {
     ) -> Result<Self, EstimatorError> {
         config.validate()?;
         check_initial(initial)?;
+        if config.linearization.keeps_anchors() && policy.moves() {
+            return Err(EstimatorError::Unsupported {
+                estimator: "the EKF core",
+                what: format!(
+                    "{:?} Jacobians with a base that leaves the world ({policy:?}): the \
+                     nullspace they keep is the world's",
+                    config.linearization
+                ),
+            });
+        }
         let prr = match config.state_form {
             StateForm::Perturbation => additive_to_perturbation(&initial.mean, &initial.cov),
             StateForm::Additive => initial.cov,
@@ -231,6 +262,8 @@ impl SpMapFilter {
             base_changes: 0,
             new_feature_thresholds,
             next_id: 0,
+            robot_anchor: initial.mean,
+            anchors: HashMap::new(),
         };
         if policy.moves() {
             // At the start the base *is* the world: the world frame sits at the origin with
@@ -480,7 +513,8 @@ impl SpMapFilter {
     /// A bad increment or covariance (the state is then unchanged), or divergence.
     pub fn predict(&mut self, u: &Pose2, q: &Matrix3<f64>) -> Result<(), EstimatorError> {
         check_increment(u, q)?;
-        let (j, qd) = state_form::prediction(self.config.state_form, &self.robot, u, q);
+        let (mut j, qd) = state_form::prediction(self.config.state_form, &self.robot, u, q);
+        j *= self.robot_anchor_map();
         self.touch();
         let n = self.dim();
         // P_RX ← J P_RX: the robot columns' lower part (contiguous), mirrored while valid.
@@ -498,6 +532,7 @@ impl SpMapFilter {
             }
         }
         self.robot = self.robot.compose(u);
+        self.robot_anchor = self.robot;
         // Only the robot rows (and, mirrored, columns) changed.
         self.check_finite("predict", 0..3)?;
         if self.policy == BasePolicy::RobotAfterEveryPrediction {
@@ -518,15 +553,120 @@ impl SpMapFilter {
         e: usize,
     ) -> Result<MeasurementLinearization, EstimatorError> {
         let el = &self.elements[e];
+        let form = self.config.state_form;
         let mut l =
             linearize_pairing(self.config.measurement, &self.robot, obs, &el.estimate, el.kind)?;
-        if self.config.state_form == StateForm::Additive {
-            let r = state_form::additive_from_perturbation(FeatureKind::Robot, &self.robot);
-            let f = state_form::additive_from_perturbation(el.kind, &el.estimate);
+        // Where the Jacobians are taken: the newest estimates, or (FEJ) the anchors.
+        let (robot_at, feature_at) = match self.config.linearization {
+            Linearization::FirstEstimates => (self.robot_anchor, self.anchor(el)),
+            _ => (self.robot, el.estimate),
+        };
+        if self.config.linearization == Linearization::FirstEstimates {
+            let at_obs = self.first_estimates_observation(obs, el, &robot_at, &feature_at);
+            let at = linearize_pairing(
+                self.config.measurement,
+                &robot_at,
+                &at_obs,
+                &feature_at,
+                el.kind,
+            )?;
+            if at.dim == l.dim {
+                l.wrt_robot = at.wrt_robot;
+                l.wrt_feature = at.wrt_feature;
+            }
+        }
+        if form == StateForm::Additive {
+            let r = state_form::additive_from_perturbation(FeatureKind::Robot, &robot_at);
+            let f = state_form::additive_from_perturbation(el.kind, &feature_at);
             l.wrt_robot *= r.transpose();
             l.wrt_feature *= f.transpose();
         }
+        if self.config.linearization == Linearization::ObservabilityConstrained {
+            let (r, f) = observability::project_out(
+                &l.wrt_robot,
+                &l.wrt_feature,
+                el.kind.dof(),
+                &observability::nullspace(form, FeatureKind::Robot, &self.robot_anchor),
+                &observability::nullspace(form, el.kind, &self.anchor(el)),
+            );
+            l.wrt_robot = r;
+            l.wrt_feature = f;
+        }
         Ok(l)
+    }
+
+    /// The observation FEJ linearises a pairing with. The implicit constraint of two
+    /// segments, `h = (y_EF, θ_EF)`, depends on where F's frame sits along its line unless
+    /// `h = 0` (the rotation by `θ_EF` mixes the bound-out slide into `y_EF`), so its
+    /// Jacobians annihilate the segment's two-row nullspace only at `h = 0`: there the
+    /// observed frame is taken on the anchored map line, `ẑ* = ⊖x̄_R ⊕ x̄_F ⊕ (−x_EF, 0, 0)`,
+    /// at the along-line offset `x_EF` it has now. Every other pairing is linearised with the
+    /// observation as it is (their Jacobians annihilate the nullspace at any `ẑ`).
+    fn first_estimates_observation(
+        &self,
+        obs: &Observation,
+        el: &Element,
+        robot_at: &Pose2,
+        feature_at: &Pose2,
+    ) -> Observation {
+        if !(self.config.measurement == MeasurementForm::Implicit
+            && obs.kind == FeatureKind::Segment
+            && el.kind == FeatureKind::Segment)
+        {
+            return *obs;
+        }
+        let ef = self.robot.compose(&obs.robot_from_feature).between(&el.estimate);
+        // A flipped observation (directions more than π/2 apart) pairs with its frame
+        // turned by π: its along-line offset changes sign.
+        let x_ef = if segslam_geometry::wrap_angle(ef.theta).abs() > std::f64::consts::FRAC_PI_2 {
+            -ef.x
+        } else {
+            ef.x
+        };
+        let on_line = feature_at.compose(&Pose2::new(-x_ef, 0.0, 0.0));
+        Observation { robot_from_feature: robot_at.between(&on_line), ..*obs }
+    }
+
+    /// An element's anchor (its first estimate), or its estimate if it has none.
+    fn anchor(&self, el: &Element) -> Pose2 {
+        self.anchors.get(&el.id).copied().unwrap_or(el.estimate)
+    }
+
+    /// `M_R` of [`observability::robot_anchor_map`] when anchors are kept, else the identity.
+    fn robot_anchor_map(&self) -> Matrix3<f64> {
+        if self.config.linearization.keeps_anchors() {
+            observability::robot_anchor_map(self.config.state_form, &self.robot, &self.robot_anchor)
+        } else {
+            Matrix3::identity()
+        }
+    }
+
+    /// The robot's anchor ([`Linearization`]): its estimate after the last prediction.
+    #[must_use]
+    pub fn robot_anchor(&self) -> Pose2 {
+        self.robot_anchor
+    }
+
+    /// The prediction's Jacobian `F_x` on the robot block for the increment `u`, as
+    /// [`predict`](Self::predict) applies it (with the robot's correction since its anchor
+    /// for FEJ and OC-EKF): for tests and the observability analysis.
+    #[must_use]
+    pub fn prediction_jacobian(&self, u: &Pose2) -> Matrix3<f64> {
+        let (j, _) =
+            state_form::prediction(self.config.state_form, &self.robot, u, &Matrix3::zeros());
+        j * self.robot_anchor_map()
+    }
+
+    /// Refuses an operation that would move the world base or merge states when the
+    /// Jacobians keep anchors: the nullspace they keep would no longer be the filter's.
+    pub(crate) fn standard_linearization_only(&self, what: &str) -> Result<(), EstimatorError> {
+        if self.config.linearization.keeps_anchors() {
+            return Err(EstimatorError::Unsupported {
+                estimator: "the EKF core",
+                what: format!("{what} with {:?} Jacobians", self.config.linearization),
+            });
+        }
+        Ok(())
     }
 
     /// The robot's additive `(x, y, θ)` covariance in the base frame.

@@ -2,8 +2,8 @@
 
 use super::{BuildContext, Capabilities, NoParams, Params, Registration};
 use crate::{
-    DeadReckoning, EkfConfig, GlobalEkf, LocalEkf, LocalMaps, LocalMapsConfig, Robocentric,
-    ShapeEkf, ShapeEkfConfig, Tree, TreeConfig,
+    DeadReckoning, EkfConfig, GlobalEkf, Linearization, LocalEkf, LocalMaps, LocalMapsConfig,
+    Robocentric, ShapeEkf, ShapeEkfConfig, Tree, TreeConfig,
 };
 
 /// Every estimator of this crate, registered: **the one place a new built-in estimator is
@@ -30,6 +30,26 @@ pub fn builtin_registrations() -> Vec<Registration> {
                 .variant("range-bearing", EkfConfig::range_bearing_known())
                 .variant("reset", EkfConfig { reset: true, ..EkfConfig::paper() })
                 .variant_with("additive", EkfConfig::additive(), Capabilities::ADDITIVE_EKF),
+            |c: &EkfConfig, ctx: &BuildContext<'_>| {
+                Ok(Box::new(GlobalEkf::new(*c, ctx.initial)?.named(ctx.name)))
+            },
+        ),
+        Registration::new(
+            "ekf-fej",
+            "the standard EKF with first-estimates Jacobians (FEJ-EKF, Huang et al. 2008): \
+             the robot's at its propagated estimate, every feature's at its first estimate",
+            Capabilities::SPMAP_EKF,
+            fixed_jacobians(Linearization::FirstEstimates),
+            |c: &EkfConfig, ctx: &BuildContext<'_>| {
+                Ok(Box::new(GlobalEkf::new(*c, ctx.initial)?.named(ctx.name)))
+            },
+        ),
+        Registration::new(
+            "ekf-oc",
+            "the observability-constrained EKF (OC-EKF, Huang et al. 2010): the Jacobians \
+             projected to keep the three unobservable directions",
+            Capabilities::SPMAP_EKF,
+            fixed_jacobians(Linearization::ObservabilityConstrained),
             |c: &EkfConfig, ctx: &BuildContext<'_>| {
                 Ok(Box::new(GlobalEkf::new(*c, ctx.initial)?.named(ctx.name)))
             },
@@ -129,4 +149,14 @@ pub fn builtin_registrations() -> Vec<Registration> {
             },
         ),
     ]
+}
+
+/// The parameters of `ekf-fej` and `ekf-oc`: `ekf`'s, with `linearization`, and the same
+/// variants.
+fn fixed_jacobians(linearization: Linearization) -> Params<EkfConfig> {
+    let with = |c: EkfConfig| c.with_linearization(linearization);
+    Params::new(with(EkfConfig::robust()))
+        .variant("paper", with(EkfConfig::paper()))
+        .variant("explicit", with(EkfConfig::explicit()))
+        .variant_with("additive", with(EkfConfig::additive()), Capabilities::ADDITIVE_EKF)
 }

@@ -27,7 +27,9 @@ pub trait EstimatorParams:
         None
     }
 
-    /// Replaces the EKF core's configuration (nothing for an estimator without one).
+    /// Replaces the EKF core's configuration (nothing for an estimator without one). The
+    /// built-in ones keep their own [`EkfConfig::linearization`]: it is what makes `ekf-fej`
+    /// and `ekf-oc` what they are, not a setting that carries over to another estimator.
     fn set_ekf(&mut self, ekf: EkfConfig) {
         let _ = ekf;
     }
@@ -43,7 +45,7 @@ impl EstimatorParams for EkfConfig {
     }
 
     fn set_ekf(&mut self, ekf: EkfConfig) {
-        *self = ekf;
+        *self = EkfConfig { linearization: self.linearization, ..ekf };
     }
 }
 
@@ -57,7 +59,7 @@ impl EstimatorParams for ShapeEkfConfig {
     }
 
     fn set_ekf(&mut self, ekf: EkfConfig) {
-        self.ekf = ekf;
+        self.ekf = EkfConfig { linearization: self.ekf.linearization, ..ekf };
     }
 }
 
@@ -71,7 +73,7 @@ impl EstimatorParams for TreeConfig {
     }
 
     fn set_ekf(&mut self, ekf: EkfConfig) {
-        self.ekf = ekf;
+        self.ekf = EkfConfig { linearization: self.ekf.linearization, ..ekf };
     }
 }
 
@@ -85,7 +87,7 @@ impl EstimatorParams for LocalMapsConfig {
     }
 
     fn set_ekf(&mut self, ekf: EkfConfig) {
-        self.ekf = ekf;
+        self.ekf = EkfConfig { linearization: self.ekf.linearization, ..ekf };
     }
 }
 
