@@ -87,6 +87,16 @@ enum Which {
         #[arg(long, default_value_t = 10)]
         seeds: u64,
     },
+    /// Range-bearing point landmarks, several seeds of the rb-log simulator's standard run
+    /// (200 landmarks, 2 laps; `cargo xtask rbsim`): ATE, ANEES.
+    Points {
+        /// Seeds 1..=N.
+        #[arg(long, default_value_t = 50)]
+        seeds: u64,
+        /// The association (`known`, `nn`, `jcbb`).
+        #[arg(long, default_value = "known")]
+        assoc: String,
+    },
     /// Real datasets with relations: relations error against dead reckoning.
     Real {
         /// Datasets under `$SEGSLAM_DATA`.
@@ -514,6 +524,37 @@ pub(crate) fn run(args: &ExperimentArgs, registry: &Registry) -> Result<()> {
             let md = loop_table(&rows, &["belgioioso".to_string()], &args.estimators);
             let command = args.command(&format!("belgioioso --seeds {seeds}"));
             write_results(&out, "belgioioso", &command, &rows, &md)
+        }
+        Which::Points { seeds, assoc } => {
+            let out = args.out.clone().unwrap_or_else(|| workspace_target("experiments/points"));
+            let group = format!("rb-{assoc}");
+            let mut rows = Vec::new();
+            for seed in 1..=*seeds {
+                let log = out.join("logs").join(format!("seed-{seed}.rblog"));
+                crate::rbsim::sim(&crate::rbsim::RbSimArgs {
+                    out: log.clone(),
+                    seed,
+                    laps: None,
+                    landmarks: None,
+                })?;
+                for e in &args.estimators {
+                    let mut a = quiet(RunArgs::sim("loop"), e, args.config.as_ref());
+                    a.sim = None;
+                    a.input = Some(log.clone());
+                    a.assoc = Some(assoc.clone());
+                    let dir = out.join(e).join(format!("seed-{seed}"));
+                    let row = one_run(&a, registry, &group, &dir, seed == 1)?;
+                    eprintln!(
+                        "points {e} seed {seed}: ATE {} m, ANEES {}",
+                        opt(row.ate_rmse, 3),
+                        opt(row.anees, 2)
+                    );
+                    rows.push(row);
+                }
+            }
+            let md = loop_table(&rows, &[group], &args.estimators);
+            let command = args.command(&format!("points --seeds {seeds} --assoc {assoc}"));
+            write_results(&out, "points", &command, &rows, &md)
         }
         Which::Real { datasets } => {
             let out = args.out.clone().unwrap_or_else(|| workspace_target("experiments/real"));

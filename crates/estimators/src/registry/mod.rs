@@ -232,7 +232,10 @@ impl Registry {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{EkfConfig, GlobalEkf, RelationChoice, ShapeConfig, ShapeEkfConfig};
+    use crate::{
+        EkfConfig, GlobalEkf, LocalMapsConfig, RelationChoice, ShapeConfig, ShapeEkfConfig,
+        TreeConfig,
+    };
     use nalgebra::Matrix3;
 
     fn start() -> Gaussian<Pose2> {
@@ -387,6 +390,69 @@ mod tests {
         let odometry = r.config("odometry").expect("known");
         assert_eq!(r.with_kind(&odometry, "ekf").expect("known"), r.config("ekf").expect("k"));
         assert!(r.with_kind(&c, "ukf").is_err());
+    }
+
+    #[test]
+    fn the_linearization_belongs_to_the_estimator_not_to_the_carried_over_core() {
+        use crate::Linearization;
+        let r = Registry::builtin();
+        let tuned = EkfConfig { segment_model_noise: [0.05, 0.02], ..EkfConfig::robust() };
+        let ekf = EstimatorConfig::new("ekf", &tuned).expect("serialises");
+        let typed = |c: EstimatorConfig| c.params_as::<EkfConfig>().expect("an EKF config");
+        // `--estimator ekf-fej` on an `ekf` configuration: its tuning, FEJ's Jacobians.
+        let fej = typed(r.with_kind(&ekf, "ekf-fej").expect("known"));
+        assert_eq!(fej, tuned.with_linearization(Linearization::FirstEstimates));
+        let oc = typed(r.with_kind(&ekf, "ekf-oc").expect("known"));
+        assert_eq!(oc.linearization, Linearization::ObservabilityConstrained);
+        // And back: the standard EKF's own.
+        let back = EstimatorConfig::new("ekf-oc", &oc).expect("serialises");
+        assert_eq!(typed(r.with_kind(&back, "ekf").expect("known")), tuned);
+        // Read from a configuration file by name.
+        let c = config(r#"{"kind": "ekf", "linearization": "first-estimates"}"#);
+        assert_eq!(
+            typed(r.normalize(&c).expect("ok")).linearization,
+            Linearization::FirstEstimates
+        );
+        assert!(r.normalize(&config(r#"{"kind": "ekf", "linearization": "fej"}"#)).is_err());
+        // Where the anchors cannot be kept, a clear error, not the standard Jacobians.
+        for kind in ["local-ekf", "robocentric", "ekf-shape", "local-maps", "tree"] {
+            let c = config(&format!(r#"{{"kind": "{kind}"}}"#));
+            let mut params = r.normalize(&c).expect("ok").params().clone();
+            let oc = serde_json::json!("observability-constrained");
+            match kind {
+                "local-ekf" | "robocentric" => {
+                    params.insert("linearization".into(), oc);
+                }
+                _ => params["ekf"]["linearization"] = oc,
+            }
+            let c = EstimatorConfig::from_parts(r.get(kind).expect("known").name, params);
+            let e = r.build(&c, &start()).err().expect("refused");
+            assert!(matches!(e, EstimatorError::Unsupported { .. }), "{kind}: {e}");
+        }
+        let reset = config(r#"{"kind": "ekf-fej", "reset": true}"#);
+        assert!(matches!(
+            r.build(&reset, &start()),
+            Err(EstimatorError::Config { what: "reset", .. })
+        ));
+    }
+
+    #[test]
+    fn a_partial_configuration_takes_the_registered_defaults() {
+        let r = Registry::builtin();
+        let read = |json: &str| r.normalize(&config(json)).expect("ok");
+        let tree = read(r#"{"kind": "tree-optimistic", "min_frame_distance": 1.0}"#);
+        let tree = tree.params_as::<TreeConfig>().expect("typed");
+        assert_eq!(
+            tree,
+            TreeConfig { optimistic: true, min_frame_distance: 1.0, ..TreeConfig::robust() }
+        );
+        let maps = read(r#"{"kind": "robocentric-maps", "ekf": {"reset": false}}"#);
+        assert_eq!(
+            maps.params_as::<LocalMapsConfig>().expect("typed"),
+            LocalMapsConfig::robocentric()
+        );
+        // Unknown fields are still refused, at any depth.
+        assert!(r.normalize(&config(r#"{"kind": "tree", "ekf": {"rest": true}}"#)).is_err());
     }
 
     #[test]

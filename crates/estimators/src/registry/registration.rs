@@ -102,8 +102,13 @@ struct Typed<C> {
 }
 
 impl<C: EstimatorParams> Typed<C> {
+    /// `params` over the registration's default: a field it leaves out (at any depth) takes
+    /// this estimator's default, not its type's (`tree-optimistic` stays optimistic,
+    /// `ekf-fej` keeps its Jacobians, `robocentric-maps` robocentric).
     fn parse(&self, params: &Map<String, Value>) -> Result<C, EstimatorError> {
-        let c: C = serde_json::from_value(Value::Object(params.clone())).map_err(|e| {
+        let mut merged = self.to_map(&self.params.default)?;
+        merge(&mut merged, params);
+        let c: C = serde_json::from_value(Value::Object(merged)).map_err(|e| {
             EstimatorError::BadConfig { estimator: self.name.into(), why: e.to_string() }
         })?;
         c.validate()?;
@@ -120,6 +125,18 @@ impl<C: EstimatorParams> Typed<C> {
             }),
             Err(e) => {
                 Err(EstimatorError::BadConfig { estimator: self.name.into(), why: e.to_string() })
+            }
+        }
+    }
+}
+
+/// Writes `over` into `base`, table into table (a value that is not a table replaces).
+fn merge(base: &mut Map<String, Value>, over: &Map<String, Value>) {
+    for (k, v) in over {
+        match (base.get_mut(k), v) {
+            (Some(Value::Object(b)), Value::Object(o)) => merge(b, o),
+            _ => {
+                base.insert(k.clone(), v.clone());
             }
         }
     }
