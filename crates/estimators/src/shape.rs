@@ -40,6 +40,7 @@ use segslam_geometry::{FeatureKind, Pose2, chi2_quantile, pairing_constraint, wr
 use serde::{Deserialize, Serialize};
 use std::f64::consts::FRAC_PI_2;
 
+use crate::filter::observability::project_blocks;
 use crate::filter::{JacobianBlock, MeasurementBatch, SpMapFilter};
 use crate::{EstimatorError, FeatureId, RelationChoice, ShapeConfig, ShapeRelation};
 
@@ -206,11 +207,18 @@ impl SpMapFilter {
             dof: 2,
             jacobian,
         };
-        Ok(Rows {
-            dim: l.dim,
-            h: l.h,
-            blocks: [block(first, l.wrt_first), block(second, l.wrt_second)],
-        })
+        // With first-estimates or observability-constrained Jacobians the relation's rows
+        // are projected to annihilate the two walls' anchored nullspace (`docs/math.md`
+        // section 12): parallelism and orthogonality (θ rows) already do at any point,
+        // colinearity's distance row only where it holds.
+        let (j1, j2) = match self.anchored_nullspace(first).zip(self.anchored_nullspace(second)) {
+            Some((n1, n2)) => {
+                let [a, b] = project_blocks([(&l.wrt_first, &n1, 2), (&l.wrt_second, &n2, 2)]);
+                (a, b)
+            }
+            None => (l.wrt_first, l.wrt_second),
+        };
+        Ok(Rows { dim: l.dim, h: l.h, blocks: [block(first, j1), block(second, j2)] })
     }
 
     /// Fig. 9's `ShapeConstraintsAssociations` and `EKFConstraintsUpdateStep`: each element
@@ -465,6 +473,50 @@ mod tests {
             f.predict(&Pose2::new(0.5, 0.0, 0.0), &(Matrix3::identity() * 1e-4)).expect("predict");
         }
         f
+    }
+
+    /// With anchored Jacobians (`ekf-shape-oc`, `ekf-shape-fej`) every relation's rows
+    /// annihilate the walls' anchored nullspace; the standard colinearity rows do not off
+    /// the line (the slide along a wall leaks into its distance row).
+    #[test]
+    fn anchored_relations_keep_the_unobservable_directions() {
+        let walls =
+            [(Pose2::new(0.0, 1.5, 0.0), -2.0, 2.0), (Pose2::new(3.0, 1.56, 0.03), -1.0, 1.0)];
+        let r = Matrix2::new(1e-4, 0.0, 0.0, 4e-5);
+        let leak = |f: &SpMapFilter, relation| {
+            let rows = f.relation_rows(0, 1, relation).expect("rows");
+            let n = |e: usize| {
+                crate::filter::observability::nullspace(
+                    crate::StateForm::Perturbation,
+                    FeatureKind::Segment,
+                    &f.elements()[e].estimate,
+                )
+            };
+            (rows.blocks[0].jacobian * n(0) + rows.blocks[1].jacobian * n(1)).amax()
+        };
+        let standard = filter_with(&walls, r, 1e-4);
+        assert!(leak(&standard, ShapeRelation::Colinear) > 1e-3);
+        assert!(leak(&standard, ShapeRelation::Parallel) < 1e-12);
+        for lin in
+            [crate::Linearization::ObservabilityConstrained, crate::Linearization::FirstEstimates]
+        {
+            let start =
+                Gaussian { mean: Pose2::new(0.5, 0.2, 0.1), cov: Matrix3::identity() * 1e-4 };
+            let config = EkfConfig::paper().with_linearization(lin);
+            let mut f =
+                SpMapFilter::new(&start, &config, crate::BasePolicy::World).expect("filter");
+            for (k, &(pose, a, b)) in walls.iter().enumerate() {
+                let seg = Segment::new(pose, a, b).expect("segment");
+                f.augment(&Observation::segment(&seg, &r).expect("obs").with_id(k as u64))
+                    .expect("adds");
+                f.predict(&Pose2::new(0.5, 0.0, 0.0), &(Matrix3::identity() * 1e-4))
+                    .expect("predict");
+            }
+            for relation in [ShapeRelation::Colinear, ShapeRelation::Parallel] {
+                // The elements are at their anchors here (no correction yet).
+                assert!(leak(&f, relation) < 1e-12, "{lin:?} {relation:?}: {}", leak(&f, relation));
+            }
+        }
     }
 
     /// The perfect update of `rows`, stacked.

@@ -36,7 +36,6 @@ impl ShapeEkf {
     /// `NotPositiveDefinite` for a bad initial pose or covariance.
     pub fn new(config: ShapeEkfConfig, initial: &Gaussian<Pose2>) -> Result<Self, EstimatorError> {
         let gates = ShapeGates::new(config.shape)?;
-        crate::filter::refuse_anchors(&config.ekf, "shape constraints")?;
         let filter = SpMapFilter::new(initial, &config.ekf, BasePolicy::World)?;
         Ok(Self { filter, name: "ekf-shape", gates, applied: 0 })
     }

@@ -627,6 +627,16 @@ impl SpMapFilter {
         Observation { robot_from_feature: robot_at.between(&on_line), ..*obs }
     }
 
+    /// Element `e`'s rows of the nullspace the filter carries (at its anchor), when it keeps
+    /// anchors ([`Linearization`]); `None` for the standard EKF.
+    pub(crate) fn anchored_nullspace(&self, e: usize) -> Option<Matrix3<f64>> {
+        let el = &self.elements[e];
+        self.config
+            .linearization
+            .keeps_anchors()
+            .then(|| observability::nullspace(self.config.state_form, el.kind, &self.anchor(el)))
+    }
+
     /// An element's anchor (its first estimate), or its estimate if it has none.
     fn anchor(&self, el: &Element) -> Pose2 {
         self.anchors.get(&el.id).copied().unwrap_or(el.estimate)

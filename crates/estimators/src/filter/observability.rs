@@ -98,25 +98,37 @@ pub fn project_out(
     n_robot: &Matrix3<f64>,
     n_feature: &Matrix3<f64>,
 ) -> (Matrix3<f64>, Matrix3<f64>) {
+    let [r, f] = project_blocks([(wrt_robot, n_robot, 3), (wrt_feature, n_feature, dof)]);
+    (r, f)
+}
+
+/// The same projection for any two blocks `(H_i, N_i, dof_i)` of a row set (a shape
+/// constraint between two features has no robot block): `H* = H − H N (NᵀN)⁺ Nᵀ`, with the
+/// pseudo-inverse, since two features alone may leave a direction out of `N` (two parallel
+/// walls: a translation along both moves neither's state).
+#[must_use]
+pub fn project_blocks(blocks: [(&Matrix3<f64>, &Matrix3<f64>, usize); 2]) -> [Matrix3<f64>; 2] {
     let mut h = SMatrix::<f64, 3, 6>::zeros();
     let mut n = SMatrix::<f64, 6, 3>::zeros();
-    h.fixed_view_mut::<3, 3>(0, 0).copy_from(wrt_robot);
-    n.fixed_view_mut::<3, 3>(0, 0).copy_from(n_robot);
-    for c in 0..dof {
-        h.set_column(3 + c, &wrt_feature.column(c));
-        n.set_row(3 + c, &n_feature.row(c));
+    for (b, (hb, nb, dof)) in blocks.iter().enumerate() {
+        for c in 0..*dof {
+            h.set_column(3 * b + c, &hb.column(c));
+            n.set_row(3 * b + c, &nb.row(c));
+        }
     }
     let ntn = n.transpose() * n;
-    let Some(inv) = ntn.try_inverse() else {
-        return (*wrt_robot, *wrt_feature);
+    let scale = ntn.norm().max(f64::MIN_POSITIVE);
+    let Ok(inv) = ntn.pseudo_inverse(1e-12 * scale) else {
+        return [*blocks[0].0, *blocks[1].0];
     };
     let projected = h - h * n * inv * n.transpose();
-    let robot = projected.fixed_view::<3, 3>(0, 0).into_owned();
-    let mut feature = Matrix3::zeros();
-    for c in 0..dof {
-        feature.set_column(c, &projected.column(3 + c));
+    let mut out = [Matrix3::zeros(); 2];
+    for (b, (_, _, dof)) in blocks.iter().enumerate() {
+        for c in 0..*dof {
+            out[b].set_column(c, &projected.column(3 * b + c));
+        }
     }
-    (robot, feature)
+    out
 }
 
 #[cfg(test)]

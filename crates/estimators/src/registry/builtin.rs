@@ -65,6 +65,26 @@ pub fn builtin_registrations() -> Vec<Registration> {
             },
         ),
         Registration::new(
+            "ekf-shape-fej",
+            "the shape-constrained EKF with first-estimates Jacobians: ekf-shape's walls, \
+             ekf-fej's linearisation (colinearity projected onto the walls' anchored nullspace)",
+            Capabilities::SPMAP_EKF.with_shape_constraints(),
+            Params::new(shape_with(Linearization::FirstEstimates)),
+            |c: &ShapeEkfConfig, ctx: &BuildContext<'_>| {
+                Ok(Box::new(ShapeEkf::new(*c, ctx.initial)?.named(ctx.name)))
+            },
+        ),
+        Registration::new(
+            "ekf-shape-oc",
+            "the shape-constrained EKF, observability-constrained: ekf-shape's walls, \
+             ekf-oc's linearisation",
+            Capabilities::SPMAP_EKF.with_shape_constraints(),
+            Params::new(shape_with(Linearization::ObservabilityConstrained)),
+            |c: &ShapeEkfConfig, ctx: &BuildContext<'_>| {
+                Ok(Box::new(ShapeEkf::new(*c, ctx.initial)?.named(ctx.name)))
+            },
+        ),
+        Registration::new(
             "local-ekf",
             "the reference local EKF: the base moved to the robot before new features \
              (Section 2.3.2, Eq. 29)",
@@ -159,4 +179,10 @@ fn fixed_jacobians(linearization: Linearization) -> Params<EkfConfig> {
         .variant("paper", with(EkfConfig::paper()))
         .variant("explicit", with(EkfConfig::explicit()))
         .variant_with("additive", with(EkfConfig::additive()), Capabilities::ADDITIVE_EKF)
+}
+
+/// `ekf-shape`'s parameters with `linearization`.
+fn shape_with(linearization: Linearization) -> ShapeEkfConfig {
+    let robust = ShapeEkfConfig::robust();
+    ShapeEkfConfig { ekf: robust.ekf.with_linearization(linearization), ..robust }
 }

@@ -415,7 +415,7 @@ mod tests {
         );
         assert!(r.normalize(&config(r#"{"kind": "ekf", "linearization": "fej"}"#)).is_err());
         // Where the anchors cannot be kept, a clear error, not the standard Jacobians.
-        for kind in ["local-ekf", "robocentric", "ekf-shape", "local-maps", "tree"] {
+        for kind in ["local-ekf", "robocentric", "local-maps", "tree"] {
             let c = config(&format!(r#"{{"kind": "{kind}"}}"#));
             let mut params = r.normalize(&c).expect("ok").params().clone();
             let oc = serde_json::json!("observability-constrained");
