@@ -206,12 +206,16 @@ impl Tree {
         self.optimistic
     }
 
-    /// The optimistic tree's approximation: the covariance block-diagonal by frame.
-    fn drop_cross_frame_blocks(&mut self) -> Result<(), EstimatorError> {
+    /// The optimistic tree's approximation: the covariance block-diagonal by frame (a frame
+    /// with its features; the robot with the last frame), restored on the groups of the
+    /// state rows `touched` (what an operation changed), so that its cost is that of the
+    /// frames involved, not of the whole state.
+    fn drop_cross_frame_blocks(&mut self, touched: &[usize]) -> Result<(), EstimatorError> {
         if !self.optimistic {
             return Ok(());
         }
-        let mut group = vec![self.frames.len().saturating_sub(1); self.filter.dim()];
+        let groups = self.frames.len().max(1);
+        let mut group = vec![groups - 1; self.filter.dim()];
         let frame_index: HashMap<FeatureId, usize> =
             self.frames.iter().enumerate().map(|(k, id)| (*id, k)).collect();
         for el in self.filter.elements() {
@@ -220,7 +224,14 @@ impl Tree {
                 group[el.offset..el.offset + el.kind.dof()].fill(g);
             }
         }
-        self.filter.keep_block_diagonal(&group)
+        let mut dirty = vec![false; groups];
+        for &r in touched {
+            if let Some(&g) = group.get(r) {
+                dirty[g] = true;
+            }
+        }
+        let rows: Vec<usize> = (0..group.len()).filter(|&r| dirty[group[r]]).collect();
+        self.filter.keep_block_diagonal(&group, &rows)
     }
 
     /// The same estimator registered under another name.
@@ -342,10 +353,9 @@ struct TreeView<'a> {
     observations: &'a [Observation],
     /// The element index of every feature, in order.
     features: &'a [usize],
-    /// `q[a] = Σ_(i≥a) P[:, l_i] T_iᵀ` (`N x 3`, column-major, stacked by `a`): the
-    /// covariance of the state with the composition `x_FaR`'s perturbation, made on first use
-    /// by a suffix sum over the links (`O(N m)`).
-    q: std::cell::OnceCell<Vec<f64>>,
+    /// `q[a] = Σ_(i≥a) P[:, l_i] T_iᵀ` (`N x 3`, column-major) by frame `a`: the covariance
+    /// of the state with the composition `x_FaR`'s perturbation, made on first use.
+    q: std::cell::RefCell<HashMap<usize, std::rc::Rc<Vec<f64>>>>,
     /// `P Hᵀ` (`N x dim`, column-major) of each pairing asked for, so that an innovation
     /// covariance or a cross-covariance is `O(k)` in its chain's length, not `O(k²)`.
     ph: std::cell::RefCell<HashMap<(usize, usize), std::rc::Rc<Linearized>>>,
@@ -363,32 +373,36 @@ impl<'a> TreeView<'a> {
             chain,
             observations,
             features,
-            q: std::cell::OnceCell::new(),
+            q: std::cell::RefCell::new(HashMap::new()),
             ph: std::cell::RefCell::new(HashMap::new()),
         }
     }
 
-    fn q(&self) -> &[f64] {
-        self.q.get_or_init(|| {
-            let f = &self.tree.filter;
-            let n = f.dim();
-            let links = self.chain.offsets.len();
-            let mut q = vec![0.0; links * 3 * n];
-            for a in (0..links).rev() {
-                let (o, t, base) = (self.chain.offsets[a], self.chain.transfer[a], a * 3 * n);
-                if a + 1 < links {
-                    q.copy_within((a + 1) * 3 * n..(a + 2) * 3 * n, base);
+    /// `q_a = Σ_(i≥a) P[:, l_i] T_iᵀ` for the frame `a` (`N x 3`, column-major), made on
+    /// first use for that frame (`O(N (m − a))`): only pairings whose cross-covariances JCBB
+    /// asks for need it.
+    fn q(&self, a: usize) -> std::rc::Rc<Vec<f64>> {
+        if let Some(q) = self.q.borrow().get(&a) {
+            return q.clone();
+        }
+        let f = &self.tree.filter;
+        let n = f.dim();
+        let mut q = vec![0.0; 3 * n];
+        for link in a..self.chain.offsets.len() {
+            let (o, t) = (self.chain.offsets[link], self.chain.transfer[link]);
+            for r in 0..n {
+                let p = [f.get(r, o), f.get(r, o + 1), f.get(r, o + 2)];
+                if p.iter().all(|v| *v == 0.0) {
+                    continue;
                 }
-                for r in 0..n {
-                    let p = [f.get(r, o), f.get(r, o + 1), f.get(r, o + 2)];
-                    for c in 0..3 {
-                        q[base + c * n + r] +=
-                            p[0] * t[(c, 0)] + p[1] * t[(c, 1)] + p[2] * t[(c, 2)];
-                    }
+                for c in 0..3 {
+                    q[c * n + r] += p[0] * t[(c, 0)] + p[1] * t[(c, 1)] + p[2] * t[(c, 2)];
                 }
             }
-            q
-        })
+        }
+        let q = std::rc::Rc::new(q);
+        self.q.borrow_mut().insert(a, q.clone());
+        q
     }
 
     /// The pairing of observation `i` with feature `j`, linearised, with its `P Hᵀ`.
@@ -400,7 +414,7 @@ impl<'a> TreeView<'a> {
         let a = self.frame(j)?;
         let f = &self.tree.filter;
         let n = f.dim();
-        let q = &self.q()[a * 3 * n..(a + 1) * 3 * n];
+        let q = self.q(a);
         let feature = blocks.last()?;
         let mut ph = vec![0.0; n * l.dim];
         for d in 0..l.dim {
@@ -419,6 +433,19 @@ impl<'a> TreeView<'a> {
         let p = std::rc::Rc::new(Linearized { l, blocks, ph });
         self.ph.borrow_mut().insert((i, j), p.clone());
         Some(p)
+    }
+
+    /// `s` symmetrised, zero outside its `dim x dim` block.
+    fn clip(s: &Matrix3<f64>, dim: usize) -> Matrix3<f64> {
+        let mut out = symmetrize3(s);
+        for i in 0..3 {
+            for j in 0..3 {
+                if i >= dim || j >= dim {
+                    out[(i, j)] = 0.0;
+                }
+            }
+        }
+        out
     }
 
     /// `H_a (P H_bᵀ)`: `dim_a x dim_b`, from `a`'s blocks and `b`'s `P Hᵀ` (`O(k_a)`).
@@ -494,18 +521,34 @@ impl CompatibilityModel for TreeView<'_> {
         self.features.len()
     }
 
+    /// `S` from the chain in `O(m − a)`: with `c = Σ_(i≥a) T_i d_i` the composition's
+    /// perturbation, `cov(c) = Σ_a` and `cov(c, d_S) = Y = Σ_(i≥a) T_i P[l_i, S]`, so
+    /// `S = H_R Σ_a H_Rᵀ + H_R Y H_Fᵀ + (H_R Y H_Fᵀ)ᵀ + H_F P_SS H_Fᵀ + noise` (a pairing's
+    /// `P Hᵀ`, `O(N)`, is made only if a cross-covariance asks for it).
     fn innovation(&self, observation: usize, feature: usize) -> Option<Innovation> {
-        let p = self.pairing(observation, feature)?;
-        let n = self.tree.filter.dim();
-        let mut s = Self::h_ph(&p, &p, n) + p.l.noise;
-        for i in 0..3 {
-            for j in 0..3 {
-                if i >= p.l.dim || j >= p.l.dim {
-                    s[(i, j)] = 0.0;
-                }
-            }
+        if let Some(p) = self.ph.borrow().get(&(observation, feature)) {
+            let n = self.tree.filter.dim();
+            let s = Self::h_ph(p, p, n) + p.l.noise;
+            return Some(Innovation { dim: p.l.dim, h: p.l.h, s: Self::clip(&s, p.l.dim) });
         }
-        Some(Innovation { dim: p.l.dim, h: p.l.h, s: symmetrize3(&s) })
+        let (l, blocks) = self.lin(observation, feature)?;
+        let a = self.frame(feature)?;
+        let f = &self.tree.filter;
+        let fb = blocks.last()?;
+        // Y = Σ_(i≥a) T_i P[l_i, S]: O(m − a) blocks.
+        let mut y = Matrix3::zeros();
+        for link in a..self.chain.offsets.len() {
+            let o = self.chain.offsets[link];
+            y += self.chain.transfer[link] * f.block(o, 3, fb.offset, fb.dof);
+        }
+        let pss = f.block(fb.offset, fb.dof, fb.offset, fb.dof);
+        let cross = l.wrt_robot * y * fb.jacobian.transpose();
+        let s = l.wrt_robot * self.chain.sigma[a] * l.wrt_robot.transpose()
+            + cross
+            + cross.transpose()
+            + fb.jacobian * pss * fb.jacobian.transpose()
+            + l.noise;
+        Some(Innovation { dim: l.dim, h: l.h, s: Self::clip(&s, l.dim) })
     }
 
     fn cross_covariance(&self, a: Pairing, b: Pairing) -> Matrix3<f64> {
@@ -600,7 +643,9 @@ impl Estimator for Tree {
             let (nis, dof) = self.filter.correct(&batch)?;
             report.nis = nis;
             report.nis_dof = dof;
-            self.drop_cross_frame_blocks()?;
+            let touched: Vec<usize> =
+                batch.iter().flat_map(|m| m.blocks.iter().map(|b| b.offset)).collect();
+            self.drop_cross_frame_blocks(&touched)?;
         }
         // The geometric update of the paired segments, seen from the corrected chain.
         let chain = if batch.is_empty() { chain } else { self.chain()?.clone() };
@@ -639,10 +684,14 @@ impl Estimator for Tree {
             }
         }
         if !to_add.is_empty() {
+            let before = self.filter.dim();
+            // The new rows are correlated with the robot's group, the last frame's until now.
+            let last = self.frames.last().and_then(|id| self.offset_of(*id).ok());
             let (added, new_frame) = self.add_features(&observations, &to_add)?;
             report.added = added;
             report.base_changed = new_frame;
-            self.drop_cross_frame_blocks()?;
+            let touched: Vec<usize> = last.into_iter().chain(before..self.filter.dim()).collect();
+            self.drop_cross_frame_blocks(&touched)?;
             self.cache.take();
         }
         Ok(report)
@@ -766,6 +815,62 @@ mod tests {
     use crate::MeasurementForm;
     use segslam_association::KnownCorrespondences;
 
+    /// The optimistic tree restores its block structure on the groups an operation touched
+    /// only: after every step of a run that adds frames and comes back to its first walls,
+    /// no covariance entry between two frames' groups is left.
+    #[test]
+    fn the_optimistic_tree_is_block_diagonal_after_every_step() {
+        let start = Gaussian::new(Pose2::IDENTITY, Matrix3::identity() * 1e-4).expect("valid");
+        let config = TreeConfig { optimistic: true, ..TreeConfig::paper() };
+        let mut tree = Tree::new(config, &start).expect("tree");
+        let r = nalgebra::Matrix2::new(1e-4, 0.0, 0.0, 4e-5);
+        let walls: Vec<Pose2> =
+            (0..6).map(|k| Pose2::new(1.5 * k as f64, 2.0 - 4.0 * (k % 2) as f64, 0.05)).collect();
+        let q = Matrix3::from_diagonal(&[1e-3, 5e-4, 2e-4].into());
+        let mut truth = Pose2::IDENTITY;
+        let route: Vec<Pose2> = (0..12)
+            .map(|k| if k < 6 { Pose2::new(1.5, 0.0, 0.0) } else { Pose2::new(-1.5, 0.0, 0.0) })
+            .collect();
+        for u in &route {
+            let seen: Vec<Observation> = walls
+                .iter()
+                .enumerate()
+                .filter(|(_, w)| (w.x - truth.x).abs() < 2.0)
+                .map(|(k, w)| {
+                    let seg = Segment::new(truth.between(w), -1.0, 1.0).expect("segment");
+                    Observation::segment(&seg, &r).expect("valid").with_id(k as u64)
+                })
+                .collect();
+            tree.update(&seen, &KnownCorrespondences).expect("update");
+            let group_of = |offset: usize| -> usize {
+                tree.filter
+                    .elements()
+                    .iter()
+                    .find(|e| offset >= e.offset && offset < e.offset + e.kind.dof())
+                    .map_or(tree.frames.len() - 1, |e| {
+                        tree.frames
+                            .iter()
+                            .position(|f| *f == e.id)
+                            .or_else(|| tree.frame_of.get(&e.id).copied())
+                            .expect("every element has a frame")
+                    })
+            };
+            let n = tree.filter.dim();
+            let group: Vec<usize> = (0..n).map(group_of).collect();
+            for i in 0..n {
+                for j in 0..n {
+                    if group[i] != group[j] {
+                        assert!(tree.filter.get(i, j).abs() == 0.0, "({i}, {j})");
+                    }
+                }
+            }
+            truth = truth.compose(u);
+            tree.predict(u, &q).expect("predict");
+        }
+        assert!(tree.num_frames() >= 5, "{}", tree.num_frames());
+        assert!(tree.covariance_health().healthy);
+    }
+
     /// The tree's Jacobian blocks over the chain are those of
     /// [`crate::linearize_chain_pairing`] (which is checked against finite differences), for
     /// a wall mapped two frames back.
@@ -825,5 +930,23 @@ mod tests {
         // The innovation covariance over the chain is positive definite.
         let s = view.innovation(0, 0).expect("innovation").s;
         assert!(s[(0, 0)] > 0.0 && s.fixed_view::<2, 2>(0, 0).determinant() > 0.0);
+        // The innovation covariance from the chain's Σ_a and Y is the dense
+        // `H P Hᵀ + noise` over every block, for a wall of each frame.
+        let obs: Vec<Observation> =
+            walls.iter().enumerate().map(|(k, w)| wall(&truth, w, k as u64)).collect();
+        let view = TreeView::new(&tree, &chain, &obs, &features);
+        for (i, j) in [(0, 0), (1, 1), (2, 2), (0, 2)] {
+            let fast = view.innovation(i, j).expect("innovation").s;
+            let (l, blocks) = view.lin(i, j).expect("pairs");
+            let dense = tree.filter.innovation_covariance(&blocks, &l.noise);
+            assert!((fast - dense).amax() < 1e-12 * (1.0 + dense.amax()), "{fast} vs {dense}");
+            // And the same through the cached P Hᵀ once a cross-covariance asked for it.
+            let _ = view.cross_covariance(
+                Pairing { observation: i, feature: j },
+                Pairing { observation: i, feature: j },
+            );
+            let cached = view.innovation(i, j).expect("innovation").s;
+            assert!((cached - dense).amax() < 1e-12 * (1.0 + dense.amax()));
+        }
     }
 }

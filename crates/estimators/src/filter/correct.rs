@@ -27,6 +27,11 @@ pub(super) struct Workspace {
     g: Vec<f64>,
     /// `H` at those columns, transposed (`cols x m`, column-major).
     hg: Vec<f64>,
+    /// The rows of `K` that are not zero (a block-diagonal covariance leaves most zero).
+    support: Vec<usize>,
+    /// `K` at those rows (`support x m`, column-major), and `K Kᵀ` there.
+    ks: Vec<f64>,
+    kk: Vec<f64>,
 }
 
 /// Cholesky factorisation in place of the `m x m` column-major symmetric `a` (lower
@@ -234,18 +239,50 @@ impl SpMapFilter {
         // at state dimension 2000 once everything else was fast).
         self.touch();
         self.upper_stale = true;
-        let K = MatRef::from_column_major_slice(&ws.k[..], n, m);
-        triangular::matmul(
-            self.p.as_mut(),
-            BlockStructure::TriangularLower,
-            Accum::Add,
-            K,
-            BlockStructure::Rectangular,
-            K.transpose(),
-            BlockStructure::Rectangular,
-            -1.0,
-            Par::Seq,
-        );
+        // Rows of K that are zero change nothing: with a covariance that is block diagonal
+        // (the optimistic tree) only the blocks the measurements touch are downdated, in
+        // `O(s² m)` for `s` rows, not `O(N² m)`.
+        ws.support.clear();
+        ws.support.extend((0..n).filter(|&i| (0..m).any(|j| ws.k[j * n + i] != 0.0)));
+        let sn = ws.support.len();
+        if 2 * sn <= n {
+            ws.ks.clear();
+            ws.ks.resize(sn * m, 0.0);
+            for j in 0..m {
+                for (a, &i) in ws.support.iter().enumerate() {
+                    ws.ks[j * sn + a] = ws.k[j * n + i];
+                }
+            }
+            ws.kk.clear();
+            ws.kk.resize(sn * sn, 0.0);
+            let Ks = MatRef::from_column_major_slice(&ws.ks[..], sn, m);
+            matmul(
+                MatMut::from_column_major_slice_mut(&mut ws.kk[..], sn, sn),
+                Accum::Replace,
+                Ks,
+                Ks.transpose(),
+                1.0,
+                Par::Seq,
+            );
+            for (b, &c) in ws.support.iter().enumerate() {
+                for (a, &r) in ws.support.iter().enumerate().skip(b) {
+                    self.p[(r, c)] -= ws.kk[b * sn + a];
+                }
+            }
+        } else {
+            let K = MatRef::from_column_major_slice(&ws.k[..], n, m);
+            triangular::matmul(
+                self.p.as_mut(),
+                BlockStructure::TriangularLower,
+                Accum::Add,
+                K,
+                BlockStructure::Rectangular,
+                K.transpose(),
+                BlockStructure::Rectangular,
+                -1.0,
+                Par::Seq,
+            );
+        }
         if self.config.reset && self.config.state_form == crate::StateForm::Perturbation {
             self.reset(&ws.dp);
         }

@@ -315,23 +315,32 @@ impl SpMapFilter {
         self.elements.iter().position(|e| e.id == id)
     }
 
-    /// Zeroes every covariance entry between rows of different groups (`group[i]` the group
-    /// of state row `i`, one per row): the block-diagonal covariance of the optimistic tree
-    /// of transformations. `O(N²)`.
+    /// Zeroes every covariance entry between two of `rows` of different groups (`group[i]`
+    /// the group of state row `i`, one per row): the block-diagonal covariance of the
+    /// optimistic tree of transformations, restored after an operation that changed entries
+    /// among `rows` only (a correction changes `K Kᵀ`'s support, the rows of the groups its
+    /// measurements touch; an augmentation the new rows and those they were correlated
+    /// with). `rows` sorted ascending; `O(|rows|²)`.
     ///
     /// # Errors
-    /// [`EstimatorError::InvalidMeasurement`] when `group` does not have one entry per row.
-    pub(crate) fn keep_block_diagonal(&mut self, group: &[usize]) -> Result<(), EstimatorError> {
+    /// [`EstimatorError::InvalidMeasurement`] when `group` does not have one entry per row,
+    /// or `rows` are not sorted rows of the state.
+    pub(crate) fn keep_block_diagonal(
+        &mut self,
+        group: &[usize],
+        rows: &[usize],
+    ) -> Result<(), EstimatorError> {
         let n = self.dim();
-        if group.len() != n {
+        if group.len() != n || rows.iter().any(|&r| r >= n) || !rows.is_sorted() {
             return Err(EstimatorError::InvalidMeasurement(format!(
-                "{} groups for {n} state rows",
-                group.len()
+                "{} groups and rows {:?}… for {n} state rows",
+                group.len(),
+                &rows[..rows.len().min(4)]
             )));
         }
         self.touch();
-        for j in 0..n {
-            for i in j + 1..n {
+        for (b, &j) in rows.iter().enumerate() {
+            for &i in &rows[b + 1..] {
                 if group[i] != group[j] {
                     self.set(i, j, 0.0);
                 }
