@@ -355,7 +355,7 @@ struct TreeView<'a> {
     features: &'a [usize],
     /// `q[a] = Σ_(i≥a) P[:, l_i] T_iᵀ` (`N x 3`, column-major) by frame `a`: the covariance
     /// of the state with the composition `x_FaR`'s perturbation, made on first use.
-    q: std::cell::RefCell<HashMap<usize, std::rc::Rc<Vec<f64>>>>,
+    q: std::cell::RefCell<Vec<Option<std::rc::Rc<Vec<f64>>>>>,
     /// `P Hᵀ` (`N x dim`, column-major) of each pairing asked for, so that an innovation
     /// covariance or a cross-covariance is `O(k)` in its chain's length, not `O(k²)`.
     ph: std::cell::RefCell<HashMap<(usize, usize), std::rc::Rc<Linearized>>>,
@@ -373,22 +373,33 @@ impl<'a> TreeView<'a> {
             chain,
             observations,
             features,
-            q: std::cell::RefCell::new(HashMap::new()),
+            q: std::cell::RefCell::new(Vec::new()),
             ph: std::cell::RefCell::new(HashMap::new()),
         }
     }
 
-    /// `q_a = Σ_(i≥a) P[:, l_i] T_iᵀ` for the frame `a` (`N x 3`, column-major), made on
-    /// first use for that frame (`O(N (m − a))`): only pairings whose cross-covariances JCBB
-    /// asks for need it.
+    /// `q_a = Σ_(i≥a) P[:, l_i] T_iᵀ` for the frame `a` (`N x 3`, column-major): the suffix
+    /// sums from the robot down to `a`, made on first use and kept for the scan (`O(N)` per
+    /// link, each link once), so that only as far back as a cross-covariance asks is paid.
     fn q(&self, a: usize) -> std::rc::Rc<Vec<f64>> {
-        if let Some(q) = self.q.borrow().get(&a) {
+        let links = self.chain.offsets.len();
+        let mut cache = self.q.borrow_mut();
+        if cache.is_empty() {
+            cache.resize(links, None);
+        }
+        if let Some(q) = &cache[a] {
             return q.clone();
         }
         let f = &self.tree.filter;
         let n = f.dim();
-        let mut q = vec![0.0; 3 * n];
-        for link in a..self.chain.offsets.len() {
+        // The lowest link already summed (or the end), then down to `a`.
+        let mut top = (a + 1..links).find(|&b| cache[b].is_some()).unwrap_or(links);
+        while top > a {
+            let link = top - 1;
+            let mut q = cache
+                .get(top)
+                .and_then(|c| c.as_ref())
+                .map_or_else(|| vec![0.0; 3 * n], |c| c.to_vec());
             let (o, t) = (self.chain.offsets[link], self.chain.transfer[link]);
             for r in 0..n {
                 let p = [f.get(r, o), f.get(r, o + 1), f.get(r, o + 2)];
@@ -399,10 +410,10 @@ impl<'a> TreeView<'a> {
                     q[c * n + r] += p[0] * t[(c, 0)] + p[1] * t[(c, 1)] + p[2] * t[(c, 2)];
                 }
             }
+            cache[link] = Some(std::rc::Rc::new(q));
+            top = link;
         }
-        let q = std::rc::Rc::new(q);
-        self.q.borrow_mut().insert(a, q.clone());
-        q
+        cache[a].clone().unwrap_or_default()
     }
 
     /// The pairing of observation `i` with feature `j`, linearised, with its `P Hᵀ`.
