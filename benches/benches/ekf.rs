@@ -1,6 +1,8 @@
 //! The fast EKF core against the physical limit: `ekf/update/<state_dim>` is one batched
 //! update of a realistic step (14 range-bearing observations of mapped landmarks, known
 //! ids: association, linearisation and the correction, through [`Estimator::update`]);
+//! `ekf-fej/update/<state_dim>` and `ekf-oc/update/<state_dim>` are the same update with
+//! first-estimates and observability-constrained Jacobians.
 //! `ekf/memory_floor/<state_dim>` is one plain pass over the same covariance triangle
 //! (every element of the lower triangle read and written once, column by column), the
 //! memory traffic no update of a dense covariance can avoid. `ekf/predict/<state_dim>` is
@@ -24,7 +26,8 @@ use criterion::{BatchSize, BenchmarkId, criterion_main};
 use nalgebra::Matrix3;
 use segslam_association::KnownCorrespondences;
 use segslam_estimators::{
-    BasePolicy, EkfConfig, Estimator, GlobalEkf, RangeBearing, SpMapFilter, Tree, TreeConfig,
+    BasePolicy, EkfConfig, Estimator, GlobalEkf, Linearization, RangeBearing, SpMapFilter, Tree,
+    TreeConfig,
 };
 use segslam_geometry::{Gaussian, Observation, Pose2};
 
@@ -41,8 +44,14 @@ fn reading(sensor: &RangeBearing, i: usize, n: usize) -> Observation {
 /// A filter whose state has dimension `3 + 2 * landmarks`, mapped in batches of 50 with
 /// motion in between (a correlated covariance, as in a run).
 fn mapped(landmarks: usize, sensor: &RangeBearing) -> GlobalEkf {
+    mapped_with(landmarks, sensor, Linearization::Standard)
+}
+
+/// [`mapped`] with the Jacobians of `linearization` (the standard EKF, FEJ or OC-EKF).
+fn mapped_with(landmarks: usize, sensor: &RangeBearing, linearization: Linearization) -> GlobalEkf {
     let start = Gaussian::new(Pose2::IDENTITY, Matrix3::zeros()).expect("valid");
-    let mut ekf = GlobalEkf::new(EkfConfig::range_bearing_known(), &start).expect("ekf");
+    let config = EkfConfig::range_bearing_known().with_linearization(linearization);
+    let mut ekf = GlobalEkf::new(config, &start).expect("ekf");
     let q = Matrix3::from_diagonal(&[1e-4, 2.5e-5, 1e-5].into());
     let all: Vec<Observation> = (0..landmarks).map(|i| reading(sensor, i, landmarks)).collect();
     for chunk in all.chunks(50) {
@@ -144,6 +153,19 @@ fn benches() {
             b.iter(|| ekf.update(black_box(&step), &KnownCorrespondences).expect("update"));
         });
         group.finish();
+        // The same update with first-estimates and observability-constrained Jacobians
+        // (anchors looked up, Jacobians at the anchors or projected: the EKF's cost).
+        for (name, lin) in [
+            ("ekf-fej/update", Linearization::FirstEstimates),
+            ("ekf-oc/update", Linearization::ObservabilityConstrained),
+        ] {
+            let mut fixed = mapped_with(landmarks, &sensor, lin);
+            let mut group = c.benchmark_group(name);
+            group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+                b.iter(|| fixed.update(black_box(&step), &KnownCorrespondences).expect("update"));
+            });
+            group.finish();
+        }
         let mut group = c.benchmark_group("ekf/predict");
         let q = Matrix3::from_diagonal(&[1e-6, 1e-6, 1e-7].into());
         let u = Pose2::new(0.1, 0.0, 0.0);
