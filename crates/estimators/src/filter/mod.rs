@@ -679,13 +679,7 @@ impl SpMapFilter {
     /// Refuses an operation that would move the world base or merge states when the
     /// Jacobians keep anchors: the nullspace they keep would no longer be the filter's.
     pub(crate) fn standard_linearization_only(&self, what: &str) -> Result<(), EstimatorError> {
-        if self.config.linearization.keeps_anchors() {
-            return Err(EstimatorError::Unsupported {
-                estimator: "the EKF core",
-                what: format!("{what} with {:?} Jacobians", self.config.linearization),
-            });
-        }
-        Ok(())
+        refuse_anchors(&self.config, what)
     }
 
     /// The robot's additive `(x, y, θ)` covariance in the base frame.
