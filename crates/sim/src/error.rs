@@ -17,6 +17,24 @@ pub enum SimError {
     /// A world file that is not valid JSON for the world format.
     #[error("world JSON: {0}")]
     Json(String),
+    /// A world whose route the robot cannot drive: too few waypoints, a leg through a wall or
+    /// an obstacle, a waypoint inside an obstacle, or a pass closer than the clearance.
+    #[error("world `{world}`: route refused: {why}")]
+    RouteRefused {
+        /// The world's name.
+        world: String,
+        /// What is wrong, naming the waypoint or leg, the coordinates and the wall or
+        /// obstacle.
+        why: String,
+    },
+    /// An error in a world file, with the file named.
+    #[error("world file {file}: {error}")]
+    WorldFile {
+        /// The file, as the caller names it (usually its path).
+        file: String,
+        /// What is wrong with it.
+        error: Box<SimError>,
+    },
     /// No built-in world has this name.
     #[error("no built-in world named `{name}`; the built-in worlds are: {choices}")]
     UnknownWorld {

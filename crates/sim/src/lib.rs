@@ -13,9 +13,12 @@
 //! - [`World`]: wall segments and clutter (boxes, round pillars as polygons), loaded from and
 //!   saved to a small JSON format ([`World::from_json_str`], [`World::to_json_string`]); ray
 //!   casting through a parry2d-f64 BVH. Every straight piece has an index, which is what the
-//!   laser reports as the true wall of a hit.
+//!   laser reports as the true wall of a hit. [`World::check_route`] checks that a route is
+//!   drivable with a clearance ([`RouteCheck`]); [`World::from_world_file`] parses, builds and
+//!   checks a world file's text, naming the file in its errors.
 //! - [`worlds`]: the built-in worlds `corridor`, `loop`, `two-loops`, `triangle` and `office`,
-//!   each with a route ([`worlds::builtin`]).
+//!   each with a route ([`worlds::builtin`]), and the generated floors `floor-<n>` for cost
+//!   growth ([`worlds::floor`]); [`worlds::by_name`] takes any of these names.
 //! - [`trajectory`]: a route of waypoints turned into ground-truth poses at a fixed rate
 //!   (straight legs, rounded corners, turns on the spot).
 //! - [`odometry`]: odometry messages with random noise from
@@ -68,4 +71,7 @@ pub use laser::{LaserConfig, SimulatedBeams, take_scan};
 pub use log::{LogConfig, SimulatedLog, SimulatedScan, simulate_log, simulate_log_along};
 pub use odometry::{OdometryConfig, simulate_odometry};
 pub use trajectory::{TimedPose, Trajectory, TrajectoryConfig, follow_route};
-pub use world::{Obstacle, RayHit, SegmentSource, World, WorldSegment, WorldSpec};
+pub use world::{
+    Obstacle, ROUTE_CLEARANCE, RayHit, RouteCheck, RouteClearance, SegmentSource, World,
+    WorldSegment, WorldSpec,
+};

@@ -27,6 +27,17 @@
 //! Coordinates are metres in the world frame, angles radians. `walls` is a list of polylines
 //! (at least two points each); `description`, `obstacles` and `route` may be left out.
 //! Unknown fields are an error, so that a typo does not silently drop a wall.
+//!
+//! ## Checking a route
+//!
+//! [`World::check_route`] says whether the robot can drive the route with a [`RouteCheck`]
+//! (default: [`ROUTE_CLEARANCE`], 0.3 m, along [`TrajectoryConfig::indoor`]): at least two
+//! distinct waypoints, none inside an obstacle, no leg through a wall or an obstacle, and the
+//! trajectory actually driven (corners are arcs) never closer than the clearance. Errors name
+//! the waypoint or leg, its coordinates and the wall or obstacle ([`SegmentSource`]).
+//! [`World::from_world_file`] parses, builds and checks a world file's text in one call, its
+//! errors naming the file (and serde's line and column for JSON errors). `docs/worlds.md`
+//! describes the format and the rules for people writing world files.
 
 use std::io::{Read, Write};
 
@@ -38,6 +49,8 @@ use segslam_geometry::Segment;
 use serde::{Deserialize, Serialize};
 
 use crate::SimError;
+use crate::error::check_range;
+use crate::trajectory::{Trajectory, TrajectoryConfig, follow_route};
 
 /// Shortest wall or obstacle edge accepted (m): anything shorter has no usable direction.
 pub const MIN_EDGE_LENGTH: f64 = 1e-6;
@@ -130,6 +143,16 @@ pub enum SegmentSource {
         /// Edge of the obstacle's polygon.
         edge: usize,
     },
+}
+
+impl std::fmt::Display for SegmentSource {
+    /// `wall polyline 3 edge 0` or `obstacle 2 edge 1`: the indices into the world file.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Wall { polyline, edge } => write!(f, "wall polyline {polyline} edge {edge}"),
+            Self::Obstacle { obstacle, edge } => write!(f, "obstacle {obstacle} edge {edge}"),
+        }
+    }
 }
 
 /// One straight piece of a world: a wall edge or an obstacle edge.
@@ -426,6 +449,249 @@ impl World {
     }
 }
 
+/// The clearance (m) every built-in world's route keeps from walls and obstacles, on the
+/// trajectory the robot actually drives: the default of [`RouteCheck`].
+pub const ROUTE_CLEARANCE: f64 = 0.3;
+
+/// How [`World::check_route`] checks a route: the clearance to keep and how the robot drives
+/// (the corners it rounds depend on it).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RouteCheck {
+    /// Smallest distance (m) allowed between the robot's centre and any wall or obstacle,
+    /// anywhere on the sampled trajectory.
+    pub clearance: f64,
+    /// How the robot follows the route (use the simulated log's
+    /// [`LogConfig::trajectory`](crate::LogConfig::trajectory)).
+    pub trajectory: TrajectoryConfig,
+}
+
+impl RouteCheck {
+    /// [`ROUTE_CLEARANCE`] (0.3 m) along [`TrajectoryConfig::indoor`]: what the built-in
+    /// worlds pass.
+    #[must_use]
+    pub fn standard() -> Self {
+        Self { clearance: ROUTE_CLEARANCE, trajectory: TrajectoryConfig::indoor() }
+    }
+
+    /// [`ROUTE_CLEARANCE`] along `trajectory`.
+    #[must_use]
+    pub fn along(trajectory: TrajectoryConfig) -> Self {
+        Self { clearance: ROUTE_CLEARANCE, trajectory }
+    }
+}
+
+impl Default for RouteCheck {
+    fn default() -> Self {
+        Self::standard()
+    }
+}
+
+/// The closest approach of a route that passed [`World::check_route`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RouteClearance {
+    /// Smallest distance from the robot to a wall or obstacle (m).
+    pub distance: f64,
+    /// Where the robot is then (world frame, m).
+    pub at: Vector2<f64>,
+    /// Time since the start of the route (s).
+    pub time: f64,
+    /// The nearest segment there ([`World::segments`] index).
+    pub segment: usize,
+    /// Length of the sampled trajectory (m).
+    pub path_length: f64,
+}
+
+/// `(x, y)` as written in a world file.
+fn pt(p: &Vector2<f64>) -> String {
+    format!("({}, {})", p.x, p.y)
+}
+
+/// `(x, y)` of a computed point, to the millimetre.
+fn ptf(p: &Vector2<f64>) -> String {
+    format!("({:.3}, {:.3})", p.x, p.y)
+}
+
+/// Distance from `p` to the segment `a`–`b`.
+fn distance_to_leg(p: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
+    let d = b - a;
+    let len2 = d.norm_squared();
+    let s = if len2 > 0.0 { ((p - a).dot(&d) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    (p - (a + d * s)).norm()
+}
+
+/// Whether `p` lies strictly inside the polygon `vertices` (even-odd rule).
+fn inside_polygon(p: &Vector2<f64>, vertices: &[Vector2<f64>]) -> bool {
+    let n = vertices.len();
+    let mut inside = false;
+    for i in 0..n {
+        let (a, b) = (vertices[i], vertices[(i + n - 1) % n]);
+        if (a.y > p.y) != (b.y > p.y) && p.x < (b.x - a.x) * (p.y - a.y) / (b.y - a.y) + a.x {
+            inside = !inside;
+        }
+    }
+    inside
+}
+
+impl World {
+    /// Segment `index` in words: `wall polyline 3 edge 0 from (4, 4) to (8, 4)` or
+    /// `obstacle 2 (box centred at (1, 2)) edge 1 from (..) to (..)`.
+    #[must_use]
+    pub fn describe_segment(&self, index: usize) -> String {
+        let Some(s) = self.segments.get(index) else {
+            return format!("segment {index} (the world has {})", self.segments.len());
+        };
+        let [a, b] = s.endpoints;
+        match s.source {
+            SegmentSource::Wall { .. } => {
+                format!("{} from {} to {}", s.source, ptf(&a), ptf(&b))
+            }
+            SegmentSource::Obstacle { obstacle, edge } => {
+                let what = match self.spec.obstacles.get(obstacle) {
+                    Some(Obstacle::Box { center, .. }) => {
+                        format!("box centred at {}", pt(&v(*center)))
+                    }
+                    Some(Obstacle::Pillar { center, .. }) => {
+                        format!("pillar centred at {}", pt(&v(*center)))
+                    }
+                    None => "unknown".into(),
+                };
+                format!("obstacle {obstacle} ({what}) edge {edge} from {} to {}", ptf(&a), ptf(&b))
+            }
+        }
+    }
+
+    /// The nearest segment to `p` and its distance (m); `None` only for a world without
+    /// segments, which [`World::new`] refuses. A linear scan: for reports, not for inner loops.
+    #[must_use]
+    pub fn nearest_segment(&self, p: &Vector2<f64>) -> Option<(usize, f64)> {
+        self.segments
+            .iter()
+            .enumerate()
+            .map(|(k, s)| (k, s.segment.distance_to_point(p)))
+            .min_by(|x, y| x.1.total_cmp(&y.1))
+    }
+
+    /// Checks that the robot can drive the world's route: at least two distinct waypoints, no
+    /// waypoint inside an obstacle, no leg (straight line between consecutive waypoints)
+    /// crossing or touching a wall or an obstacle, and the trajectory actually driven
+    /// ([`follow_route`] with `check.trajectory`: straight legs, corners rounded on arcs,
+    /// sampled at its rate) never closer than `check.clearance` to any segment.
+    ///
+    /// Returns the closest approach. Every built-in world passes [`RouteCheck::standard`].
+    ///
+    /// # Errors
+    /// [`SimError::Config`] for a negative or non-finite clearance or a bad trajectory
+    /// configuration; [`SimError::RouteRefused`] naming the waypoint or leg (indices into the
+    /// route), its coordinates and the wall or obstacle ([`SegmentSource`]) in the way, or,
+    /// for a pass too close, the closest point of the trajectory, its distance and the
+    /// segment.
+    pub fn check_route(&self, check: &RouteCheck) -> Result<RouteClearance, SimError> {
+        check_range("route check clearance", check.clearance, 0.0, f64::MAX, "[0, ∞)")?;
+        check.trajectory.validate()?;
+        let refuse = |why: String| SimError::RouteRefused { world: self.spec.name.clone(), why };
+        let route = self.route();
+        // As follow_route: consecutive duplicates are dropped.
+        let distinct = 1 + route.windows(2).filter(|w| (w[1] - w[0]).norm() > 1e-9).count();
+        if route.len() < 2 || distinct < 2 {
+            let points: Vec<String> = route.iter().map(pt).collect();
+            return Err(refuse(format!(
+                "it has {} waypoint(s) [{}] ({} distinct); it needs at least two distinct ones",
+                route.len(),
+                points.join(", "),
+                if route.is_empty() { 0 } else { distinct }
+            )));
+        }
+        for (i, p) in route.iter().enumerate() {
+            for (k, obstacle) in self.spec.obstacles.iter().enumerate() {
+                if inside_polygon(p, &obstacle.vertices()) {
+                    let shape = match obstacle {
+                        Obstacle::Box { .. } => "a box",
+                        Obstacle::Pillar { .. } => "a pillar",
+                    };
+                    return Err(refuse(format!(
+                        "waypoint {i} {} is inside obstacle {k} ({shape})",
+                        pt(p)
+                    )));
+                }
+            }
+        }
+        for (i, w) in route.windows(2).enumerate() {
+            let (a, b) = (w[0], w[1]);
+            let d = b - a;
+            let length = d.norm();
+            if length <= 1e-9 {
+                continue;
+            }
+            if let Some(hit) = self.cast_ray(&a, d.y.atan2(d.x), length) {
+                let at = a + d * (hit.range / length);
+                return Err(refuse(format!(
+                    "leg {i} from waypoint {i} {} to waypoint {} {} crosses {} at {}",
+                    pt(&a),
+                    i + 1,
+                    pt(&b),
+                    self.describe_segment(hit.segment),
+                    ptf(&at)
+                )));
+            }
+        }
+        let trajectory = follow_route(&route, &check.trajectory, 0.0)?;
+        let mut closest: Option<(f64, usize)> = None;
+        for (k, sample) in trajectory.poses.iter().enumerate() {
+            let d = self.distance_to_nearest(&sample.pose.translation());
+            if closest.is_none_or(|(best, _)| d < best) {
+                closest = Some((d, k));
+            }
+        }
+        let Some((distance, k)) = closest else {
+            return Err(refuse("the trajectory has no samples".into()));
+        };
+        let sample = trajectory.poses[k];
+        let at = sample.pose.translation();
+        let segment = self.nearest_segment(&at).map_or(0, |(s, _)| s);
+        let path_length = trajectory.path_length();
+        if distance < check.clearance {
+            let along = Trajectory { poses: trajectory.poses[..=k].to_vec() }.path_length();
+            let leg = route
+                .windows(2)
+                .enumerate()
+                .map(|(i, w)| (i, distance_to_leg(&at, &w[0], &w[1])))
+                .min_by(|x, y| x.1.total_cmp(&y.1))
+                .map_or(0, |(i, _)| i);
+            return Err(refuse(format!(
+                "the robot passes {distance:.3} m from {} at {} ({along:.1} m along the route, \
+                 t = {:.2} s, by leg {leg} from waypoint {leg} {} to waypoint {} {}); it must keep \
+                 {} m clear",
+                self.describe_segment(segment),
+                ptf(&at),
+                sample.timestamp,
+                pt(&route[leg]),
+                leg + 1,
+                pt(&route[leg + 1]),
+                check.clearance
+            )));
+        }
+        Ok(RouteClearance { distance, at, time: sample.timestamp, segment, path_length })
+    }
+
+    /// Reads and validates the text of a world file (the caller reads the file: this crate
+    /// never touches the filesystem): parses it ([`World::from_json_str`]), builds the world
+    /// ([`World::new`]) and checks its route ([`World::check_route`]).
+    ///
+    /// # Errors
+    /// [`SimError::WorldFile`] naming `file`, holding [`SimError::Json`] (serde's message with
+    /// line and column) for malformed JSON, an unknown field, a missing field or a wrong type;
+    /// [`SimError::InvalidWorld`] for a world that parses but cannot be built;
+    /// [`SimError::RouteRefused`] or [`SimError::Config`] from the route check.
+    pub fn from_world_file(file: &str, text: &str, check: &RouteCheck) -> Result<Self, SimError> {
+        let wrap =
+            |error: SimError| SimError::WorldFile { file: file.to_owned(), error: Box::new(error) };
+        let world = Self::from_json_str(text).map_err(wrap)?;
+        world.check_route(check).map_err(wrap)?;
+        Ok(world)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -520,5 +786,143 @@ mod tests {
         let e =
             err(r#"{"name": "x", "walls": [[[0, 0], [1, 0]]], "obstacles": [{"shape": "cone"}]}"#);
         assert!(matches!(e, SimError::Json(_)));
+    }
+
+    /// A 10 x 6 m room split by a wall at x = 5 with a door at y = 3, a box at (8, 1).
+    fn file(route: &str) -> String {
+        format!(
+            r#"{{"name": "two-rooms",
+  "walls": [[[0, 0], [10, 0], [10, 6], [0, 6], [0, 0]], [[5, 0], [5, 2.55]], [[5, 3.45], [5, 6]]],
+  "obstacles": [{{"shape": "box", "center": [8, 1], "size": [1, 0.6]}}],
+  "route": {route}}}"#
+        )
+    }
+
+    fn refused(route: &str) -> String {
+        let e = World::from_world_file("rooms.json", &file(route), &RouteCheck::standard())
+            .expect_err("refused");
+        assert!(
+            matches!(&e, SimError::WorldFile { file, error }
+                if file == "rooms.json" && matches!(**error, SimError::RouteRefused { .. })),
+            "{e:?}"
+        );
+        e.to_string()
+    }
+
+    #[test]
+    fn a_drivable_route_passes_and_reports_its_closest_approach() {
+        let text = file("[[1, 3], [8, 3], [8, 5]]");
+        let w =
+            World::from_world_file("rooms.json", &text, &RouteCheck::standard()).expect("drivable");
+        let c = w.check_route(&RouteCheck::standard()).expect("drivable");
+        // Closest at the door: its jambs are 0.45 m from the centre line.
+        assert!((c.distance - 0.45).abs() < 1e-9, "{c:?}");
+        assert!((c.at.x - 5.0).abs() < 0.03 && (c.at.y - 3.0).abs() < 1e-9, "{c:?}");
+        assert!(matches!(
+            w.segments()[c.segment].source,
+            SegmentSource::Wall { polyline: 1 | 2, .. }
+        ));
+        let zero = RouteCheck { clearance: 0.0, ..RouteCheck::standard() };
+        assert!(w.check_route(&zero).is_ok());
+        let e = w.check_route(&RouteCheck { clearance: -1.0, ..zero }).expect_err("negative");
+        assert_eq!(e.to_string(), "route check clearance = -1 is outside its valid range [0, ∞)");
+    }
+
+    #[test]
+    fn undrivable_routes_name_the_leg_the_point_and_the_wall() {
+        assert_eq!(
+            refused("[[1, 3]]"),
+            "world file rooms.json: world `two-rooms`: route refused: it has 1 waypoint(s) \
+             [(1, 3)] (1 distinct); it needs at least two distinct ones"
+        );
+        assert_eq!(
+            refused("[[1, 3], [1, 3]]"),
+            "world file rooms.json: world `two-rooms`: route refused: it has 2 waypoint(s) \
+             [(1, 3), (1, 3)] (1 distinct); it needs at least two distinct ones"
+        );
+        assert!(refused("[]").contains("it has 0 waypoint(s) [] (0 distinct)"));
+        assert_eq!(
+            refused("[[1, 3], [8, 3], [8, 5], [3, 5]]"),
+            "world file rooms.json: world `two-rooms`: route refused: leg 2 from waypoint 2 \
+             (8, 5) to waypoint 3 (3, 5) crosses wall polyline 2 edge 0 from (5.000, 3.450) to \
+             (5.000, 6.000) at (5.000, 5.000)"
+        );
+        assert_eq!(
+            refused("[[1, 3], [8, 3], [8, 1.2]]"),
+            "world file rooms.json: world `two-rooms`: route refused: waypoint 2 (8, 1.2) is \
+             inside obstacle 0 (a box)"
+        );
+        assert_eq!(
+            refused("[[1, 3], [8, 3], [8, 0.5]]"),
+            "world file rooms.json: world `two-rooms`: route refused: leg 1 from waypoint 1 \
+             (8, 3) to waypoint 2 (8, 0.5) crosses obstacle 0 (box centred at (8, 1)) edge 2 \
+             from (8.500, 1.300) to (7.500, 1.300) at (8.000, 1.300)"
+        );
+        // 0.2 m from the north wall: the corner is an arc, the closest point is on the leg.
+        assert_eq!(
+            refused("[[1, 3], [2, 5.8], [4, 5.8]]"),
+            "world file rooms.json: world `two-rooms`: route refused: the robot passes 0.200 m \
+             from wall polyline 0 edge 2 from (10.000, 6.000) to (0.000, 6.000) at \
+             (2.445, 5.800) (3.3 m along the route, t = 7.60 s, by leg 1 from waypoint 1 \
+             (2, 5.8) to waypoint 2 (4, 5.8)); it must keep 0.3 m clear"
+        );
+        // A corner 0.1 m from the wall: the arc that rounds it passes farther than the
+        // waypoint, and that is what is reported.
+        let text = refused("[[0.5, 5], [2.5, 5.95], [4.5, 5]]");
+        assert!(
+            text.contains(
+                "the robot passes 0.114 m from wall polyline 0 edge 2 from (10.000, 6.000) to \
+                 (0.000, 6.000) at (2.501, 5.886)"
+            ),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn malformed_world_files_say_where() {
+        let check = RouteCheck::standard();
+        let err = |text: &str| {
+            World::from_world_file("bad.json", text, &check).expect_err("malformed").to_string()
+        };
+        assert_eq!(
+            err("{\"name\": \"x\",\n \"walls\": [[[0, 0], [1, 0]]\n"),
+            "world file bad.json: world JSON: EOF while parsing a list at line 3 column 0"
+        );
+        assert_eq!(
+            err(r#"{"name": "x", "walls": [[[0, 0], [1, 0]]], "rout": []}"#),
+            "world file bad.json: world JSON: unknown field `rout`, expected one of `name`, \
+             `description`, `walls`, `obstacles`, `route` at line 1 column 49"
+        );
+        assert_eq!(
+            err(r#"{"name": "x", "walls": [[[0, 0], [1, "a"]]]}"#),
+            "world file bad.json: world JSON: invalid type: string \"a\", expected f64 at line 1 \
+             column 40"
+        );
+        assert_eq!(
+            err(r#"{"name": "x", "walls": [[[0, 0]]], "route": [[0, 1], [1, 1]]}"#),
+            "world file bad.json: world `x`: wall polyline 0 has 1 point(s), needs 2"
+        );
+        assert_eq!(
+            err(r#"{"name": "x", "walls": [[[0, 0], [1e999, 0]]]}"#),
+            "world file bad.json: world JSON: number out of range at line 1 column 39"
+        );
+        assert_eq!(
+            err(r#"{"name": "x", "walls": [[[0, 0], [NaN, 0]]]}"#),
+            "world file bad.json: world JSON: expected value at line 1 column 35"
+        );
+        assert_eq!(
+            err(r#"{"walls": [[[0, 0], [1, 0]]]}"#),
+            "world file bad.json: world JSON: missing field `name` at line 1 column 29"
+        );
+        // Non-finite values built in code (not JSON) are refused by World::new.
+        let spec = WorldSpec {
+            name: "x".into(),
+            description: String::new(),
+            walls: vec![vec![[0.0, 0.0], [f64::INFINITY, 0.0]]],
+            obstacles: Vec::new(),
+            route: Vec::new(),
+        };
+        let e = World::new(spec).expect_err("infinite");
+        assert_eq!(e.to_string(), "world `x`: wall polyline 0 has a non-finite point [inf, 0.0]");
     }
 }

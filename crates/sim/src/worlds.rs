@@ -1,9 +1,12 @@
-//! The built-in worlds, by name: `corridor`, `loop`, `two-loops`, `triangle` and `office`.
+//! The built-in worlds, by name: `corridor`, `loop`, `two-loops`, `triangle` and `office`
+//! ([`builtin`]), and the generated floors `floor-<n>` ([`floor`]); [`by_name`] takes any of
+//! them.
 //!
 //! Walls are single lines (no thickness), doors are 0.9 m gaps, corridors are 2 m wide, and
-//! each world comes with a route that keeps the robot at least 0.3 m from every wall (a test
-//! checks it on the sampled trajectory). The exported JSON files in `fixtures/worlds/` are
-//! these worlds, byte for byte (regenerate with
+//! each world comes with a route that keeps the robot at least 0.3 m
+//! ([`ROUTE_CLEARANCE`](crate::world::ROUTE_CLEARANCE)) from every wall and obstacle, on the
+//! sampled trajectory ([`World::check_route`]; a test checks every world). The exported JSON
+//! files in `fixtures/worlds/` are the five built-in worlds, byte for byte (regenerate with
 //! `UPDATE_EXPECT=1 cargo test -p segslam-sim --test worlds`).
 //!
 //! | name | what | route |
@@ -13,6 +16,10 @@
 //! | `two-loops` | two 100 m loops sharing a side, as in the paper's Belgioioso experiment | loop A, then loop B through the shared side (232 m) |
 //! | `triangle` | a non-orthogonal triangular loop (110 m centre line), as in the paper's Carlos III experiment | once round and 10 m more (120 m) |
 //! | `office` | a 20 x 14 m floor: a corridor, 7 rooms, desks, cabinets, pillars and short walls | along the corridor into four rooms and back (61 m) |
+//! | `floor-<n>` | generated, `n` from 1 to 64: `n` blocks of 12 m along two parallel corridors joined by cross corridors, 10 rooms per block (28 wall segments, 10 obstacles) | one loop per block, into every room (124 n m) |
+//!
+//! `floor-<n>` is for measuring how an estimator's cost grows with the size of its map: the
+//! map grows linearly with `n` (see `docs/worlds.md` for the features a run maps).
 
 use nalgebra::Vector2;
 
@@ -44,6 +51,51 @@ pub fn builtin(name: &str) -> Result<World, SimError> {
         }
     };
     World::new(spec)
+}
+
+/// Largest `n` of [`floor`] (and of the name `floor-<n>`): 64 blocks, a 770 m long floor.
+pub const FLOOR_MAX_BLOCKS: usize = 64;
+
+/// Every name [`by_name`] accepts, in words: the built-in names and `floor-<n>`.
+#[must_use]
+pub fn choices() -> String {
+    format!("{}, floor-<n> (n from 1 to {FLOOR_MAX_BLOCKS})", NAMES.join(", "))
+}
+
+/// Checks a world name without building the world: one of [`NAMES`] or `floor-<n>` with
+/// `1 <= n <= FLOOR_MAX_BLOCKS` (written without a sign or leading zeros).
+///
+/// # Errors
+/// [`SimError::UnknownWorld`] listing the choices ([`choices`]).
+pub fn check_name(name: &str) -> Result<(), SimError> {
+    floor_blocks(name).map(|_| ())
+}
+
+/// `Some(n)` for `floor-<n>`, `None` for a built-in name.
+fn floor_blocks(name: &str) -> Result<Option<usize>, SimError> {
+    let unknown = || SimError::UnknownWorld { name: name.to_owned(), choices: choices() };
+    if NAMES.contains(&name) {
+        return Ok(None);
+    }
+    let digits = name.strip_prefix("floor-").ok_or_else(unknown)?;
+    if digits.is_empty() || digits.starts_with('0') || !digits.bytes().all(|b| b.is_ascii_digit()) {
+        return Err(unknown());
+    }
+    match digits.parse::<usize>() {
+        Ok(n) if (1..=FLOOR_MAX_BLOCKS).contains(&n) => Ok(Some(n)),
+        _ => Err(unknown()),
+    }
+}
+
+/// The world called `name`: a built-in one ([`builtin`]) or `floor-<n>` ([`floor`]).
+///
+/// # Errors
+/// [`SimError::UnknownWorld`] listing the choices ([`choices`]) for any other name.
+pub fn by_name(name: &str) -> Result<World, SimError> {
+    match floor_blocks(name)? {
+        Some(n) => floor(n),
+        None => builtin(name),
+    }
 }
 
 /// Every built-in world, in [`NAMES`] order.
@@ -345,6 +397,110 @@ fn office() -> WorldSpec {
             p(3.5, 7.0),
             p(1.0, 7.0),
         ],
+    )
+}
+
+/// Length of one block of [`floor`] along the corridors (m).
+const FLOOR_BLOCK: f64 = 12.0;
+/// Distance between the centre lines of [`floor`]'s two long corridors (m).
+const FLOOR_SPAN: f64 = 12.0;
+
+/// A generated office floor of `n` blocks, named `floor-<n>`, for measuring how an estimator's
+/// cost grows with the map.
+///
+/// Two long 2 m corridors (centre lines `y = 0` and `y = 12`, from `x = 0` to `x = 12 n`) are
+/// joined by `n + 1` cross corridors (centre lines `x = 12 k`). Each block has three 4 x 4 m
+/// rooms off each long corridor on the outside, and a 10 x 10 m core between the corridors
+/// split into four 5 x 5 m rooms, two opening on each corridor; every room has a 0.9 m door
+/// and a desk, a cabinet or a pillar: 28 wall segments and 10 obstacles per block.
+///
+/// The route drives one loop per block: east along the south corridor into its five rooms,
+/// north up the next cross corridor, west along the north corridor into its five rooms, south
+/// down the block's first cross corridor and east again along the south corridor (closing the
+/// loop) into the next block: 124 m per block, keeping 0.3 m from every wall.
+///
+/// # Errors
+/// [`SimError::Config`] for `n` outside `1..=FLOOR_MAX_BLOCKS`.
+pub fn floor(n: usize) -> Result<World, SimError> {
+    if !(1..=FLOOR_MAX_BLOCKS).contains(&n) {
+        return Err(SimError::Config {
+            what: "floor blocks",
+            value: n as f64,
+            range: "1 to FLOOR_MAX_BLOCKS (64)",
+        });
+    }
+    World::new(floor_spec(n))
+}
+
+fn floor_spec(n: usize) -> WorldSpec {
+    let (block, span) = (FLOOR_BLOCK, FLOOR_SPAN);
+    let length = block * n as f64;
+    let mut b = Builder::default();
+    // Outer rooms: 4 m wide, doors at their centres, 2, 6, 10 m into each block.
+    let rooms = 3 * n;
+    let doors: Vec<f64> = (0..rooms).map(|i| 4.0 * i as f64 + 2.0 + 1.0).collect();
+    // The two long corridors' outer walls, the rooms behind them, and the end walls.
+    for (wall_y, back_y) in [(-1.0, -5.0), (span + 1.0, span + 5.0)] {
+        b.wall_with_doors(p(-1.0, wall_y), p(length + 1.0, wall_y), &doors);
+        for i in 0..rooms {
+            let x = 4.0 * i as f64;
+            b.walls.push(vec![arr(p(x, wall_y)), arr(p(x, back_y)), arr(p(x + 4.0, back_y))]);
+        }
+        b.wall(p(length, back_y), p(length, wall_y));
+    }
+    b.wall(p(-1.0, -1.0), p(-1.0, span + 1.0));
+    b.wall(p(length + 1.0, -1.0), p(length + 1.0, span + 1.0));
+    for k in 0..n {
+        let x0 = block * k as f64;
+        // The core: four rooms, doors at 3.5 and 8.5 m into the block on both corridors.
+        b.wall_with_doors(p(x0 + 1.0, 1.0), p(x0 + 11.0, 1.0), &[2.5, 7.5]);
+        b.wall(p(x0 + 11.0, 1.0), p(x0 + 11.0, span - 1.0));
+        b.wall_with_doors(p(x0 + 11.0, span - 1.0), p(x0 + 1.0, span - 1.0), &[2.5, 7.5]);
+        b.wall(p(x0 + 1.0, span - 1.0), p(x0 + 1.0, 1.0));
+        b.wall(p(x0 + 1.0, 0.5 * span), p(x0 + 11.0, 0.5 * span));
+        b.wall(p(x0 + 6.0, 1.0), p(x0 + 6.0, span - 1.0));
+        // Furniture, away from the route (which goes to each room's centre).
+        for j in 0..3 {
+            let x = x0 + 4.0 * j as f64;
+            if (3 * k + j) % 2 == 0 {
+                b.desk(p(x + 0.9, -4.4), (1.2, 0.6), 0.0);
+                b.desk(p(x + 3.6, span + 3.0), (0.4, 1.2), 0.0);
+            } else {
+                b.desk(p(x + 3.6, -3.0), (0.4, 1.2), 0.0);
+                b.desk(p(x + 0.9, span + 4.4), (1.2, 0.6), 0.0);
+            }
+        }
+        b.pillar(p(x0 + 5.0, 5.0), 0.25);
+        b.desk(p(x0 + 9.5, 4.8), (1.6, 0.8), 0.3);
+        b.desk(p(x0 + 2.5, 7.3), (1.6, 0.8), 0.0);
+        b.pillar(p(x0 + 7.5, 9.8), 0.2);
+    }
+    let mut route = vec![p(0.0, 0.0)];
+    for k in 0..n {
+        let x0 = block * k as f64;
+        // South corridor, eastwards: outer rooms (south, centre 2 m in) and core rooms (north).
+        for (dx, y) in [(2.0, -3.0), (3.5, 3.5), (6.0, -3.0), (8.5, 3.5), (10.0, -3.0)] {
+            route.extend([p(x0 + dx, 0.0), p(x0 + dx, y), p(x0 + dx, 0.0)]);
+        }
+        route.extend([p(x0 + block, 0.0), p(x0 + block, span)]);
+        // North corridor, westwards.
+        for (dx, y) in [(10.0, 15.0), (8.5, 8.5), (6.0, 15.0), (3.5, 8.5), (2.0, 15.0)] {
+            route.extend([p(x0 + dx, span), p(x0 + dx, y), p(x0 + dx, span)]);
+        }
+        // Down the block's first cross corridor; the next block's first leg drives east over
+        // the south corridor again, closing the loop.
+        route.extend([p(x0, span), p(x0, 0.0)]);
+    }
+    route.push(p(length, 0.0));
+    b.finish(
+        &format!("floor-{n}"),
+        &format!(
+            "a generated office floor of {n} block(s), {length} x {span} m between corridor \
+             centre lines: two corridors, {} cross corridors, {} rooms",
+            n + 1,
+            10 * n
+        ),
+        &route,
     )
 }
 

@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use nalgebra::Vector2;
 use segslam_geometry::{OdometryReading, Pose2};
 use segslam_sim::{
-    LaserConfig, LogConfig, OdometryConfig, SimulatedLog, TrajectoryConfig, World, follow_route,
-    simulate_log, worlds,
+    LaserConfig, LogConfig, OdometryConfig, RouteCheck, SimulatedLog, TrajectoryConfig, World,
+    follow_route, simulate_log, worlds,
 };
 
 fn fixture_path(name: &str) -> PathBuf {
@@ -68,10 +68,15 @@ fn names_and_sizes_are_as_documented() {
 }
 
 /// Every route is drivable: the sampled trajectory stays at least 0.3 m from every wall and
-/// obstacle, and the legs between waypoints cross nothing.
+/// obstacle, and the legs between waypoints cross nothing. Checked by hand here, and by
+/// `World::check_route`, which must agree.
 #[test]
 fn routes_keep_clear_of_walls() {
-    for world in worlds::all().expect("built-in worlds build") {
+    let mut all = worlds::all().expect("built-in worlds build");
+    for n in [1, 2, 3, 7] {
+        all.push(worlds::floor(n).expect("floor builds"));
+    }
+    for world in all {
         let route = world.route();
         for w in route.windows(2) {
             assert!(
@@ -89,6 +94,82 @@ fn routes_keep_clear_of_walls() {
             .map(|p| (world.distance_to_nearest(&p.pose.translation()), p.pose))
             .fold((f64::INFINITY, Pose2::IDENTITY), |a, b| if b.0 < a.0 { b } else { a });
         assert!(worst >= 0.3, "{}: the robot comes {worst:.3} m from a wall at {at}", world.name());
+        let checked = world.check_route(&RouteCheck::standard()).expect("the check passes");
+        assert!((checked.distance - worst).abs() < 1e-12, "{}", world.name());
+        assert!((checked.at - at.translation()).norm() < 1e-12);
+        assert!((checked.path_length - traj.path_length()).abs() < 1e-9);
+        let nearest = world.segments()[checked.segment].segment.distance_to_point(&checked.at);
+        assert!((nearest - worst).abs() < 1e-9, "{}: nearest {nearest} vs {worst}", world.name());
+        // A clearance just above the closest approach is refused, naming that point.
+        let strict = RouteCheck { clearance: worst + 0.01, ..RouteCheck::standard() };
+        let e = world.check_route(&strict).expect_err("too strict");
+        let text = e.to_string();
+        assert!(text.contains(&format!("passes {worst:.3} m from")), "{text}");
+        assert!(text.contains(&format!("({:.3}, {:.3})", checked.at.x, checked.at.y)), "{text}");
+    }
+}
+
+/// The generated floors: the documented size, route and counts, growing linearly with `n`.
+#[test]
+fn floors_grow_with_their_blocks() {
+    let count = |n: usize| {
+        let w = worlds::floor(n).expect("floor builds");
+        let walls = w.segments().iter().filter(|s| s.is_wall()).count();
+        let obstacles = w.spec().obstacles.len();
+        let r = w.route();
+        let route: f64 = r.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+        (w, walls, obstacles, route)
+    };
+    let (one, walls1, obstacles1, route1) = count(1);
+    assert_eq!(one.name(), "floor-1");
+    let (lo, hi) = one.bounds();
+    assert!((hi - lo - Vector2::new(14.0, 22.0)).norm() < 1e-9, "{:?}", hi - lo);
+    let (ten, walls10, obstacles10, route10) = count(10);
+    assert_eq!(ten.name(), "floor-10");
+    let (lo, hi) = ten.bounds();
+    assert!((hi.x - lo.x - 122.0).abs() < 1e-9);
+    // Each block adds the same walls, obstacles and route.
+    let (_, walls2, obstacles2, route2) = count(2);
+    assert_eq!(walls10 - walls1, 9 * (walls2 - walls1));
+    assert_eq!(obstacles10 - obstacles1, 9 * (obstacles2 - obstacles1));
+    assert_eq!(obstacles2 - obstacles1, 10);
+    assert!(((route10 - route1) - 9.0 * (route2 - route1)).abs() < 1e-6);
+    assert!((route1 - 124.0).abs() < 1e-9, "route of one block {route1}");
+    assert!((route10 - 1240.0).abs() < 1e-9, "route of ten blocks {route10}");
+    assert_eq!(walls2 - walls1, 28, "walls per block");
+    // The route closes one loop per block: it passes each cross corridor's foot again.
+    let r = ten.route();
+    for k in 0..10 {
+        let foot = Vector2::new(12.0 * k as f64, 0.0);
+        assert!(r.iter().any(|p| (p - foot).norm() < 1e-12), "no waypoint at {foot:?}");
+    }
+    let e = worlds::floor(0).expect_err("no blocks");
+    assert!(e.to_string().contains("floor blocks = 0"), "{e}");
+    let e = worlds::floor(worlds::FLOOR_MAX_BLOCKS + 1).expect_err("too many");
+    assert!(e.to_string().contains("floor blocks = 65"), "{e}");
+}
+
+/// `by_name` takes the five built-in names and `floor-<n>`; anything else lists the choices.
+#[test]
+fn worlds_by_name() {
+    for name in worlds::NAMES {
+        assert_eq!(worlds::by_name(name).expect("built-in"), worlds::builtin(name).expect("ok"));
+    }
+    assert_eq!(worlds::by_name("floor-3").expect("floor"), worlds::floor(3).expect("ok"));
+    let largest = format!("floor-{}", worlds::FLOOR_MAX_BLOCKS);
+    assert!(worlds::check_name(&largest).is_ok());
+    for bad in
+        ["castle", "floor", "floor-", "floor-0", "floor-65", "floor-03", "floor-+3", "floor-x"]
+    {
+        let e = worlds::by_name(bad).expect_err("unknown");
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "no built-in world named `{bad}`; the built-in worlds are: corridor, loop, \
+                 two-loops, triangle, office, floor-<n> (n from 1 to 64)"
+            )
+        );
+        assert_eq!(worlds::check_name(bad), Err(e));
     }
 }
 
