@@ -1,24 +1,35 @@
-//! `cargo xtask sim <world> --out FILE`: simulates a built-in world (segslam-sim) and writes
-//! the log as segslam-io writes simulated runs: a CARMEN log (`ODOM` + `ROBOTLASER1` lines),
-//! `<log>.truth.tum` (ground truth at the scan timestamps) and `<log>.world.json`.
+//! `cargo xtask sim <world> --out FILE` (or `--world FILE.json`): simulates a built-in world,
+//! a generated floor `floor-<n>` or the world of a world file (segslam-sim; the file is
+//! validated first, its route included) and writes the log as segslam-io writes simulated
+//! runs: a CARMEN log (`ODOM` + `ROBOTLASER1` lines), `<log>.truth.tum` (ground truth at the
+//! scan timestamps) and `<log>.world.json`.
 //!
 //! ```text
 //! cargo xtask sim loop --out target/segslam/sim/loop.clf [--seed 7] [--beams 361] [--uncalibrated]
+//! cargo xtask sim --world fixtures/world-files/lab.json --out target/segslam/sim/lab.clf
 //! ```
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use clap::Args;
+use clap::{ArgGroup, Args};
 use segslam_eval::StampedPose;
 use segslam_io::simlog::{SimMessage, SimulatedLogPaths, write_simulated_log};
-use segslam_sim::{LaserConfig, LogConfig, SimulatedLog, simulate_log, worlds};
+use segslam_sim::{LaserConfig, LogConfig, RouteCheck, SimulatedLog, simulate_log, worlds};
+
+use crate::run::load_world_file;
 
 /// Arguments of `cargo xtask sim`.
 #[derive(Debug, Args)]
+#[command(group(ArgGroup::new("which").required(true).args(["world", "world_file"])))]
 pub(crate) struct SimArgs {
-    /// The built-in world: corridor, loop, two-loops, triangle or office.
-    world: String,
+    /// The built-in world: corridor, loop, two-loops, triangle, office, or a generated floor
+    /// of n blocks, floor-<n> (n from 1 to 64).
+    #[arg(value_parser = crate::run::world_name)]
+    world: Option<String>,
+    /// A world file (JSON, `docs/worlds.md`) instead of a built-in world.
+    #[arg(long = "world", value_name = "FILE.json")]
+    world_file: Option<PathBuf>,
     /// The CARMEN log to write (`.clf`); the truth and world files go beside it.
     #[arg(long, value_name = "FILE.clf")]
     out: PathBuf,
@@ -80,12 +91,21 @@ pub(crate) fn write_log(log: &SimulatedLog, out: &Path) -> Result<SimulatedLogPa
 
 /// Runs `cargo xtask sim`.
 pub(crate) fn run(args: &SimArgs) -> Result<()> {
-    let world = worlds::builtin(&args.world)?;
-    let log = simulate_log(&world, &config(args)?)?;
+    let config = config(args)?;
+    let (world, from) = match (&args.world, &args.world_file) {
+        (Some(name), None) => (worlds::by_name(name)?, String::new()),
+        (None, Some(path)) => (
+            load_world_file(path, &RouteCheck::along(config.trajectory))?,
+            format!(" from {}", path.display()),
+        ),
+        _ => bail!("give exactly one of a world name and --world FILE.json"),
+    };
+    let log = simulate_log(&world, &config)?;
     let paths = write_log(&log, &args.out)?;
     println!(
-        "simulated `{}` (seed {}): {} scans of {} beams, {} odometry messages, {:.1} m in {:.1} s",
-        args.world,
+        "simulated `{}`{from} (seed {}): {} scans of {} beams, {} odometry messages, {:.1} m in \
+         {:.1} s",
+        world.name(),
         args.seed,
         log.scans.len(),
         args.beams,
@@ -104,6 +124,55 @@ mod tests {
     use super::*;
     use segslam_io::carmen::{CarmenConfig, CarmenLog};
     use segslam_io::tum::read_tum;
+
+    #[derive(Debug, clap::Parser)]
+    struct Sim {
+        #[command(flatten)]
+        args: SimArgs,
+    }
+
+    #[test]
+    fn a_world_name_or_a_world_file_exactly() {
+        use clap::Parser;
+        let parse =
+            |line: &[&str]| Sim::try_parse_from([&["sim", "--out", "x.clf"], line].concat());
+        let sim = parse(&["floor-2"]).expect("a floor");
+        assert_eq!(sim.args.world.as_deref(), Some("floor-2"));
+        let sim = parse(&["--world", "lab.json"]).expect("a file");
+        assert_eq!(sim.args.world_file, Some(PathBuf::from("lab.json")));
+        let e = parse(&["castle"]).expect_err("unknown").to_string();
+        assert!(e.contains("the built-in worlds are: corridor, loop"), "{e}");
+        let e = parse(&["loop", "--world", "lab.json"]).expect_err("both").to_string();
+        assert!(e.contains("cannot be used with"), "{e}");
+        assert!(parse(&[]).is_err(), "neither");
+    }
+
+    #[test]
+    fn a_world_file_is_simulated_and_written_with_its_world() {
+        let dir = std::env::temp_dir().join(format!("segslam-xtask-simw-{}", std::process::id()));
+        let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/world-files/l-lab.json");
+        let args = SimArgs {
+            world: None,
+            world_file: Some(file.clone()),
+            out: dir.join("lab.clf"),
+            seed: 2,
+            beams: 180,
+            uncalibrated: false,
+        };
+        run(&args).expect("simulates");
+        let written = std::fs::read_to_string(dir.join("lab.world.json")).expect("world file");
+        let original = std::fs::read_to_string(&file).expect("fixture");
+        assert_eq!(
+            segslam_sim::World::from_json_str(&written).expect("written world"),
+            segslam_sim::World::from_json_str(&original).expect("fixture world")
+        );
+        let truth = read_tum(dir.join("lab.truth.tum")).expect("truth");
+        assert!(truth.len() > 2000, "{} scans", truth.len());
+        let bad = SimArgs { world_file: Some(dir.join("none.json")), ..args };
+        let e = run(&bad).expect_err("missing");
+        assert!(format!("{e:#}").contains("reading the world file"), "{e:#}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     #[test]
     fn a_simulated_log_reads_back_with_the_carmen_reader() {

@@ -20,7 +20,9 @@ pub(crate) enum OdometryArg {
 
 /// Arguments of `cargo xtask run`.
 #[derive(Debug, Clone, Args)]
-#[command(group(ArgGroup::new("source").required(true).args(["dataset", "input", "sim"])))]
+#[command(group(
+    ArgGroup::new("source").required(true).args(["dataset", "input", "sim", "world"])
+))]
 pub(crate) struct RunArgs {
     /// A dataset under `$SEGSLAM_DATA` (intel, aces, fr079, mit-csail, fr-clinic,
     /// mit-killian, belgioioso, or any folder with one log).
@@ -31,9 +33,14 @@ pub(crate) struct RunArgs {
     /// of range-bearing point landmarks (`.rblog`).
     #[arg(long, value_name = "FILE")]
     pub(crate) input: Option<PathBuf>,
-    /// Simulate a built-in world and run on it.
-    #[arg(long, value_name = "WORLD", value_parser = PossibleValuesParser::new(worlds::NAMES))]
+    /// Simulate a built-in world and run on it: corridor, loop, two-loops, triangle, office,
+    /// or a generated floor of n blocks, floor-<n> (n from 1 to 64).
+    #[arg(long, value_name = "WORLD", value_parser = world_name)]
     pub(crate) sim: Option<String>,
+    /// Simulate the world of a world file (JSON, `docs/worlds.md`) and run on it; the file
+    /// is validated first, its route included (0.3 m clearance).
+    #[arg(long, value_name = "FILE.json")]
+    pub(crate) world: Option<PathBuf>,
     /// The estimator (overrides the configuration's): a registered name.
     #[arg(long, value_name = "NAME")]
     pub(crate) estimator: Option<String>,
@@ -47,7 +54,7 @@ pub(crate) struct RunArgs {
     /// Output folder (default: `target/segslam/run/<name>-<estimator>` in the workspace).
     #[arg(long, value_name = "DIR")]
     pub(crate) out: Option<PathBuf>,
-    /// Seed of the simulation (`--sim`, default 1) or of the synthetic odometry
+    /// Seed of the simulation (`--sim`, `--world`, default 1) or of the synthetic odometry
     /// (belgioioso, default 0).
     #[arg(long)]
     pub(crate) seed: Option<u64>,
@@ -63,10 +70,10 @@ pub(crate) struct RunArgs {
     /// A reference trajectory (TUM) for ATE and NEES (simulated logs bring theirs).
     #[arg(long, value_name = "FILE.tum")]
     pub(crate) reference: Option<PathBuf>,
-    /// `--sim`: laser preset, 180, 361 or 720 beams.
+    /// `--sim`, `--world`: laser preset, 180, 361 or 720 beams.
     #[arg(long, default_value_t = 361)]
     pub(crate) beams: usize,
-    /// `--sim`: odometry with the paper's uncalibrated systematic error (about 6 %).
+    /// `--sim`, `--world`: odometry with the paper's uncalibrated systematic error (about 6 %).
     #[arg(long)]
     pub(crate) uncalibrated: bool,
     /// Do not write `run.mcap` (faster batch runs).
@@ -86,13 +93,21 @@ pub(crate) struct RunArgs {
     pub(crate) print_config: bool,
 }
 
+/// Parses a `--sim` world name: a built-in one or `floor-<n>`, with the choices listed on
+/// error.
+pub(crate) fn world_name(name: &str) -> Result<String, String> {
+    worlds::check_name(name).map(|()| name.to_owned()).map_err(|e| e.to_string())
+}
+
 impl RunArgs {
-    /// Arguments for a simulated run with every option at its default.
+    /// Arguments for a simulated run of the world called `world` (a name for `--sim`; `world`,
+    /// the world file, stays `None`) with every option at its default.
     pub(crate) fn sim(world: &str) -> Self {
         Self {
             dataset: None,
             input: None,
             sim: Some(world.into()),
+            world: None,
             estimator: None,
             assoc: None,
             config: None,

@@ -2,7 +2,7 @@
 //! a run should leave behind.
 //!
 //! ```text
-//! cargo xtask run (--dataset NAME | --input FILE | --sim WORLD)
+//! cargo xtask run (--dataset NAME | --input FILE | --sim WORLD | --world FILE.json)
 //!     [--estimator NAME] [--assoc known|nn|jcbb]
 //!     [--config FILE.toml] [--out DIR] [--seed S] [--max-scans N]
 //! ```
@@ -11,7 +11,10 @@
 //! that registers its own estimators runs this command line with its registry,
 //! [`crate::run_cli`]). `--input` reads CARMEN logs (plain or gzipped), MCAP runs and rb-logs
 //! of range-bearing point landmarks (`.rblog`, with their own preset: the log's odometry
-//! noise, known correspondences unless `--assoc` says otherwise).
+//! noise, known correspondences unless `--assoc` says otherwise). `--sim` takes the built-in
+//! worlds and the generated floors `floor-<n>`; `--world` simulates a world file
+//! (`docs/worlds.md`), refused with the file, the place and the reason if it is malformed or
+//! its route is not drivable with 0.3 m clearance.
 //!
 //! Writes into `--out` (default `target/segslam/run/<name>-<estimator>`):
 //!
@@ -36,9 +39,9 @@ mod args;
 mod outputs;
 mod prepare;
 
-pub(crate) use args::RunArgs;
+pub(crate) use args::{RunArgs, world_name};
 pub(crate) use outputs::{Finished, Outputs, execute, execute_with};
-pub(crate) use prepare::prepare;
+pub(crate) use prepare::{load_world_file, prepare};
 
 use std::fmt::Write as _;
 use std::io::Write;

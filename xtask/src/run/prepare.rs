@@ -1,5 +1,6 @@
 //! Resolving `cargo xtask run`'s arguments into a source and a run configuration: a
-//! simulated world, a dataset under `$SEGSLAM_DATA`, or a log file (CARMEN, MCAP, rb-log).
+//! simulated world (built-in, `floor-<n>`, or from a world file), a dataset under
+//! `$SEGSLAM_DATA`, or a log file (CARMEN, MCAP, rb-log).
 
 use std::path::Path;
 
@@ -16,7 +17,7 @@ use segslam_io::simlog::SimulatedLogPaths;
 use segslam_io::synth::{SyntheticOdometry, SyntheticOdometryConfig};
 use segslam_io::tum::read_tum;
 use segslam_pipeline::{CarmenOdometry, ReferenceKind, Registry, RunConfig, Source};
-use segslam_sim::{LaserConfig, LogConfig, World, simulate_log, worlds};
+use segslam_sim::{LaserConfig, LogConfig, RouteCheck, World, simulate_log, worlds};
 
 use super::args::{OdometryArg, RunArgs};
 
@@ -88,17 +89,31 @@ fn base_config(args: &RunArgs, preset: RunConfig, registry: &Registry) -> Result
     Ok(config)
 }
 
-fn simulated(args: &RunArgs, world_name: &str, registry: &Registry) -> Result<Prepared> {
+/// The log configuration of `--sim` and `--world` runs: the seed, the odometry preset and
+/// the laser preset the arguments ask for.
+fn sim_log_config(args: &RunArgs) -> Result<(LogConfig, u64)> {
     let seed = args.seed.unwrap_or(1);
-    let world = worlds::builtin(world_name)?;
     let mut log_config =
         if args.uncalibrated { LogConfig::uncalibrated(seed) } else { LogConfig::standard(seed) };
     log_config.laser = LaserConfig::preset(args.beams).with_context(|| {
         format!("no laser preset with {} beams (choose 180, 361 or 720)", args.beams)
     })?;
-    let log = simulate_log(&world, &log_config)?;
+    Ok((log_config, seed))
+}
+
+/// Simulates `world` along its route and prepares the run on it; `what` names the world in
+/// the note (`` `loop` ``, or the file).
+fn simulate_world(
+    args: &RunArgs,
+    world: &World,
+    log_config: &LogConfig,
+    seed: u64,
+    what: &str,
+    registry: &Registry,
+) -> Result<Prepared> {
+    let log = simulate_log(world, log_config)?;
     let note = format!(
-        "simulated `{world_name}` (seed {seed}{}): {} scans of {} beams, {:.1} m in {:.1} s",
+        "simulated {what} (seed {seed}{}): {} scans of {} beams, {:.1} m in {:.1} s",
         if args.uncalibrated { ", uncalibrated odometry" } else { "" },
         log.scans.len(),
         args.beams,
@@ -107,9 +122,47 @@ fn simulated(args: &RunArgs, world_name: &str, registry: &Registry) -> Result<Pr
     );
     let config = base_config(args, RunConfig::simulator(), registry)?;
     let mut prepared = Prepared::new(Source::simulated(log), config, registry);
-    prepared.walls = walls_of(&world);
+    prepared.walls = walls_of(world);
     prepared.seed = Some(seed);
     prepared.notes.push(note);
+    Ok(prepared)
+}
+
+/// `--sim NAME`: a built-in world or `floor-<n>`.
+fn simulated(args: &RunArgs, world_name: &str, registry: &Registry) -> Result<Prepared> {
+    let world = worlds::by_name(world_name)?;
+    let (log_config, seed) = sim_log_config(args)?;
+    simulate_world(args, &world, &log_config, seed, &format!("`{world_name}`"), registry)
+}
+
+/// Reads a world file and validates it, its route included ([`World::from_world_file`]).
+///
+/// # Errors
+/// A file that cannot be read (named, with the system's reason), or the world file's error
+/// (naming the file; serde's line and column for malformed JSON).
+pub(crate) fn load_world_file(path: &Path, check: &RouteCheck) -> Result<World> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading the world file {}", path.display()))?;
+    Ok(World::from_world_file(&path.display().to_string(), &text, check)?)
+}
+
+/// `--world FILE.json`: the world of a world file, its route checked along the trajectory
+/// the simulation drives.
+fn world_file(args: &RunArgs, path: &Path, registry: &Registry) -> Result<Prepared> {
+    let (log_config, seed) = sim_log_config(args)?;
+    let world = load_world_file(path, &RouteCheck::along(log_config.trajectory))?;
+    let clearance = world.check_route(&RouteCheck::along(log_config.trajectory))?;
+    let what = format!("`{}` from {}", world.name(), path.display());
+    let mut prepared = simulate_world(args, &world, &log_config, seed, &what, registry)?;
+    prepared.notes.push(format!(
+        "{}: {} segments; the route keeps {:.2} m clear (closest at ({:.2}, {:.2}), to {})",
+        path.display(),
+        world.segments().len(),
+        clearance.distance,
+        clearance.at.x,
+        clearance.at.y,
+        world.describe_segment(clearance.segment)
+    ));
     Ok(prepared)
 }
 
@@ -233,11 +286,14 @@ fn input(args: &RunArgs, path: &Path, registry: &Registry) -> Result<Prepared> {
 /// Resolves the arguments into a source and a configuration, the estimator from
 /// `registry`.
 pub(crate) fn prepare(args: &RunArgs, registry: &Registry) -> Result<Prepared> {
-    let mut prepared = match (&args.dataset, &args.input, &args.sim) {
-        (Some(name), None, None) => dataset(args, name, registry)?,
-        (None, Some(path), None) => input(args, path, registry)?,
-        (None, None, Some(world)) => simulated(args, world, registry)?,
-        _ => bail!("give exactly one of --dataset NAME, --input FILE, --sim WORLD"),
+    let mut prepared = match (&args.dataset, &args.input, &args.sim, &args.world) {
+        (Some(name), None, None, None) => dataset(args, name, registry)?,
+        (None, Some(path), None, None) => input(args, path, registry)?,
+        (None, None, Some(world), None) => simulated(args, world, registry)?,
+        (None, None, None, Some(path)) => world_file(args, path, registry)?,
+        _ => bail!(
+            "give exactly one of --dataset NAME, --input FILE, --sim WORLD, --world FILE.json"
+        ),
     };
     if let Some(path) = &args.relations {
         prepared.relations = Some(read_relations(path)?);
@@ -248,4 +304,147 @@ pub(crate) fn prepare(args: &RunArgs, registry: &Registry) -> Result<Prepared> {
             prepared.source.with_reference(&reference, 1e-4, ReferenceKind::GroundTruth)?;
     }
     Ok(prepared)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::PathBuf;
+
+    use clap::Parser;
+
+    use super::*;
+    use crate::run::{Outputs, check_finished, execute};
+
+    fn example() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/world-files/l-lab.json")
+    }
+
+    fn world_args(path: &Path) -> RunArgs {
+        let mut args = RunArgs::sim("loop");
+        args.sim = None;
+        args.world = Some(path.to_path_buf());
+        args.quiet = true;
+        args.no_mcap = true;
+        args.no_plots = true;
+        args
+    }
+
+    #[test]
+    fn the_example_world_file_runs() {
+        let dir = std::env::temp_dir().join(format!("segslam-xtask-world-{}", std::process::id()));
+        let mut args = world_args(&example());
+        args.max_scans = Some(60);
+        let prepared = prepare(&args, &Registry::builtin()).expect("prepares");
+        assert!(prepared.notes[0].starts_with("simulated `l-lab` from "), "{:?}", prepared.notes);
+        assert!(prepared.notes[1].contains("the route keeps 0.45 m clear"), "{:?}", prepared.notes);
+        let world = load_world_file(&example(), &RouteCheck::standard()).expect("valid");
+        assert_eq!(prepared.walls.len(), world.segments().len());
+        assert_eq!(prepared.seed, Some(1));
+        let finished = execute(prepared, Outputs::from_args(&args), &dir).expect("runs");
+        check_finished(&finished).expect("healthy and complete");
+        let s = &finished.summary;
+        assert_eq!((s.dataset.as_str(), s.scans), ("l-lab", 60));
+        assert!(s.features >= 5, "{} features", s.features);
+        assert!(s.ate.as_ref().is_some_and(|a| a.translational_rmse < 0.1), "ATE {:?}", s.ate);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// The error `cargo xtask run --world FILE` prints (anyhow's chain on one line).
+    fn refused(name: &str, text: &str) -> String {
+        let dir = std::env::temp_dir().join(format!("segslam-xtask-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let path = dir.join(name);
+        std::fs::write(&path, text).expect("writes");
+        let e = prepare(&world_args(&path), &Registry::builtin()).err().expect("refused");
+        std::fs::remove_file(&path).ok();
+        format!("{e:#}").replace(&dir.display().to_string(), "DIR")
+    }
+
+    const ROOM: &str = r#""walls": [[[0, 0], [10, 0], [10, 6], [0, 6], [0, 0]], [[5, 0], [5, 4]]]"#;
+
+    #[test]
+    fn malformed_world_files_are_refused_with_the_file_the_place_and_the_reason() {
+        let cases = [
+            (
+                "json.json",
+                "{\n  \"name\": \"x\",\n  \"walls\": [[[0, 0], [1, 0]],\n}\n".to_owned(),
+                "world file DIR/json.json: world JSON: expected value at line 4 column 1",
+            ),
+            (
+                "field.json",
+                format!("{{\"name\": \"x\", {ROOM}, \"obstacle\": []}}"),
+                "world file DIR/field.json: world JSON: unknown field `obstacle`, expected one of \
+                 `name`, `description`, `walls`, `obstacles`, `route` at line 1 column 97",
+            ),
+            (
+                "wall.json",
+                r#"{"name": "x", "walls": [[[0, 0], [4, 0]], [[2, 2]]], "route": [[1, 1], [3, 1]]}"#
+                    .to_owned(),
+                "world file DIR/wall.json: world `x`: wall polyline 1 has 1 point(s), needs 2",
+            ),
+            (
+                "one.json",
+                format!("{{\"name\": \"x\", {ROOM}, \"route\": [[1, 3]]}}"),
+                "world file DIR/one.json: world `x`: route refused: it has 1 waypoint(s) [(1, 3)] \
+                 (1 distinct); it needs at least two distinct ones",
+            ),
+            (
+                "cross.json",
+                format!("{{\"name\": \"x\", {ROOM}, \"route\": [[1, 2], [9, 2]]}}"),
+                "world file DIR/cross.json: world `x`: route refused: leg 0 from waypoint 0 \
+                 (1, 2) to waypoint 1 (9, 2) crosses wall polyline 1 edge 0 from (5.000, 0.000) \
+                 to (5.000, 4.000) at (5.000, 2.000)",
+            ),
+            (
+                "close.json",
+                format!("{{\"name\": \"x\", {ROOM}, \"route\": [[1, 4.2], [9, 4.2]]}}"),
+                "world file DIR/close.json: world `x`: route refused: the robot passes 0.200 m \
+                 from wall polyline 1 edge 0 from (5.000, 0.000) to (5.000, 4.000) at \
+                 (5.000, 4.200) (4.0 m along the route, t = 8.00 s, by leg 0 from waypoint 0 \
+                 (1, 4.2) to waypoint 1 (9, 4.2)); it must keep 0.3 m clear",
+            ),
+            (
+                "inf.json",
+                format!("{{\"name\": \"x\", {ROOM}, \"route\": [[1, 5], [1e400, 5]]}}"),
+                "world file DIR/inf.json: world JSON: number out of range at line 1 column 111",
+            ),
+        ];
+        for (name, text, expected) in cases {
+            let e = refused(name, &text);
+            assert_eq!(e, expected, "{name}");
+        }
+        let e = prepare(&world_args(Path::new("no/such/world.json")), &Registry::builtin())
+            .err()
+            .expect("missing");
+        assert_eq!(
+            format!("{e:#}"),
+            "reading the world file no/such/world.json: No such file or directory (os error 2)"
+        );
+    }
+
+    #[derive(Debug, Parser)]
+    struct Run {
+        #[command(flatten)]
+        args: RunArgs,
+    }
+
+    #[test]
+    fn the_source_is_exactly_one_of_dataset_input_sim_and_world() {
+        let parse = |line: &[&str]| Run::try_parse_from([&["run"], line].concat());
+        let run = parse(&["--sim", "floor-12"]).expect("a floor");
+        assert_eq!(run.args.sim.as_deref(), Some("floor-12"));
+        let run = parse(&["--world", "lab.json"]).expect("a world file");
+        assert_eq!(run.args.world, Some(PathBuf::from("lab.json")));
+        let e = parse(&["--sim", "floor-0"]).expect_err("no such floor").to_string();
+        assert!(
+            e.contains(
+                "no built-in world named `floor-0`; the built-in worlds are: corridor, loop, \
+                 two-loops, triangle, office, floor-<n> (n from 1 to 64)"
+            ),
+            "{e}"
+        );
+        let e = parse(&["--sim", "loop", "--world", "lab.json"]).expect_err("two sources");
+        assert!(e.to_string().contains("cannot be used with"), "{e}");
+        assert!(parse(&[]).is_err());
+    }
 }
