@@ -91,9 +91,16 @@ pub(crate) struct Panel {
     pub(crate) x_label: String,
     /// Label of the y axis.
     pub(crate) y_label: String,
+    /// Logarithmic x axis.
+    #[serde(default)]
+    pub(crate) log_x: bool,
     /// Logarithmic y axis.
     #[serde(default)]
     pub(crate) log_y: bool,
+    /// Category names of a categorical x axis: the labels of the x positions `0, 1, ...`
+    /// (the series then give each point's category index as its abscissa).
+    #[serde(default)]
+    pub(crate) categories: Option<Vec<String>>,
     /// Fixed y range; computed from the data when absent.
     #[serde(default)]
     pub(crate) y_range: Option<(f64, f64)>,
@@ -109,7 +116,9 @@ impl Panel {
             title: title.into(),
             x_label: x_label.into(),
             y_label: y_label.into(),
+            log_x: false,
             log_y: false,
+            categories: None,
             y_range: None,
             series,
         }
@@ -119,6 +128,20 @@ impl Panel {
     #[must_use]
     pub(crate) fn log_y(mut self) -> Self {
         self.log_y = true;
+        self
+    }
+
+    /// The same panel with a logarithmic x axis.
+    #[must_use]
+    pub(crate) fn log_x(mut self) -> Self {
+        self.log_x = true;
+        self
+    }
+
+    /// The same panel with a categorical x axis: `names[i]` at `x = i`.
+    #[must_use]
+    pub(crate) fn categories(mut self, names: Vec<String>) -> Self {
+        self.categories = Some(names);
         self
     }
 
@@ -194,19 +217,45 @@ fn tick(v: f64, span: f64) -> String {
     }
 }
 
-/// The x range: the data's, without padding or headroom.
+/// The x range: the data's, without padding or headroom (a categorical axis: half a
+/// category either side; a logarithmic one: the positive values, a little padded).
 fn x_range(panel: &Panel) -> (f64, f64) {
+    if let Some(names) = &panel.categories {
+        return (-0.5, names.len().max(1) as f64 - 0.5);
+    }
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in panel.series.iter().flat_map(|s| s.x.iter().copied()).filter(|v| v.is_finite()) {
+    let xs = panel.series.iter().flat_map(|s| s.x.iter().copied());
+    for v in xs.filter(|v| v.is_finite() && (!panel.log_x || *v > 0.0)) {
         lo = lo.min(v);
         hi = hi.max(v);
     }
-    if !lo.is_finite() || hi <= lo { (0.0, 1.0) } else { (lo, hi) }
+    if !lo.is_finite() || hi <= lo {
+        return if panel.log_x { (1.0, 10.0) } else { (0.0, 1.0) };
+    }
+    if panel.log_x { (lo / 1.2, hi * 1.2) } else { (lo, hi) }
 }
 
-fn draw_panel<DB, Y>(area: &DrawingArea<DB, Shift>, panel: &Panel, y: Y) -> Result<()>
+/// The label of the x tick at `v`: a category's name at its position (none between), else a
+/// number.
+fn x_tick(panel: &Panel, v: f64, span: f64) -> String {
+    match &panel.categories {
+        Some(names) => {
+            let i = v.round();
+            if (v - i).abs() < 1e-6 && i >= 0.0 {
+                names.get(i as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        }
+        None => tick(v, span),
+    }
+}
+
+fn draw_panel<DB, X, Y>(area: &DrawingArea<DB, Shift>, panel: &Panel, x: X, y: Y) -> Result<()>
 where
     DB: DrawingBackend,
+    X: AsRangedCoord<Value = f64>,
+    X::CoordDescType: ValueFormatter<f64>,
     Y: AsRangedCoord<Value = f64>,
     Y::CoordDescType: ValueFormatter<f64>,
 {
@@ -216,14 +265,16 @@ where
         .margin(12)
         .x_label_area_size(42)
         .y_label_area_size(78)
-        .build_cartesian_2d(x0..x1, y)
+        .build_cartesian_2d(x, y)
         .map_err(|e| anyhow!("chart '{}': {e}", panel.title))?;
+    let x_labels = panel.categories.as_ref().map_or(10, |c| 2 * c.len() + 1);
     chart
         .configure_mesh()
         .x_desc(panel.x_label.as_str())
         .y_desc(panel.y_label.as_str())
         .label_style(("sans-serif", 14))
-        .x_label_formatter(&|v| tick(*v, x1 - x0))
+        .x_labels(x_labels)
+        .x_label_formatter(&|v| x_tick(panel, *v, x1 - x0))
         .axis_desc_style(("sans-serif", 16))
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
@@ -233,7 +284,12 @@ where
         let pts: Vec<(f64, f64)> =
             s.x.iter()
                 .zip(&s.y)
-                .filter(|(x, y)| x.is_finite() && y.is_finite() && (!panel.log_y || **y > 0.0))
+                .filter(|(x, y)| {
+                    x.is_finite()
+                        && y.is_finite()
+                        && (!panel.log_y || **y > 0.0)
+                        && (!panel.log_x || **x > 0.0)
+                })
                 .map(|(x, y)| (*x, *y))
                 .collect();
         let legend = move |(x, y): (i32, i32)| {
@@ -243,7 +299,8 @@ where
             Style::Line => chart.draw_series(LineSeries::new(pts, c.stroke_width(2))),
             Style::Dashed => chart.draw_series(DashedLineSeries::new(pts, 8, 5, c.stroke_width(2))),
             Style::Points => {
-                chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 2, c.filled())))
+                let r = if panel.categories.is_some() { 5 } else { 2 };
+                chart.draw_series(pts.into_iter().map(|p| Circle::new(p, r, c.filled())))
             }
         }
         .map_err(|e| anyhow!("series '{}': {e}", s.label))?;
@@ -270,10 +327,14 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> Resul
         let (lo, hi) = panel.y_range.unwrap_or_else(|| {
             finite_range(panel.series.iter().flat_map(|s| s.y.iter().copied()), panel.log_y)
         });
-        if panel.log_y {
-            draw_panel(area, panel, (lo..hi).log_scale())?;
-        } else {
-            draw_panel(area, panel, lo..hi)?;
+        let (x0, x1) = x_range(panel);
+        match (panel.log_x, panel.log_y) {
+            (false, false) => draw_panel(area, panel, x0..x1, lo..hi)?,
+            (false, true) => draw_panel(area, panel, x0..x1, (lo..hi).log_scale())?,
+            (true, false) => draw_panel(area, panel, (x0..x1).log_scale(), lo..hi)?,
+            (true, true) => {
+                draw_panel(area, panel, (x0..x1).log_scale(), (lo..hi).log_scale())?;
+            }
         }
     }
     root.present().map_err(|e| anyhow!("{e}"))?;
@@ -345,6 +406,26 @@ mod tests {
         assert_eq!(&png[1..4], b"PNG");
         let svg = std::fs::read_to_string(dir.join("test.svg")).expect("svg");
         assert!(svg.contains("<svg") && svg.contains("A test"));
+        // Log-log and categorical axes.
+        let both = Figure {
+            name: "axes".into(),
+            panels: vec![
+                Panel::new("log-log", "n", "t", vec![Series::line("c", x.clone(), x.clone())])
+                    .log_x()
+                    .log_y(),
+                Panel::new(
+                    "categories",
+                    "",
+                    "e",
+                    vec![Series::line("d", vec![0.0, 1.0], vec![1.0, 2.0]).styled(Style::Points)],
+                )
+                .categories(vec!["first".into(), "second".into()]),
+            ],
+            ..fig.clone()
+        };
+        write(&both, &dir).expect("plots");
+        let svg = std::fs::read_to_string(dir.join("axes.svg")).expect("svg");
+        assert!(svg.contains("first") && svg.contains("second"), "category names drawn");
         let too_many = Figure { rows: 1, cols: 1, ..fig };
         assert!(write(&too_many, &dir).is_err());
         std::fs::remove_dir_all(&dir).ok();
