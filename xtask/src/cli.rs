@@ -9,7 +9,7 @@ use clap::builder::{PossibleValue, PossibleValuesParser};
 use clap::{Arg, CommandFactory, FromArgMatches, Parser, Subcommand};
 use segslam_estimators::Registry;
 
-use crate::{compare, demo, estimators, eval, experiments, rbsim, reproduce, run, sim};
+use crate::{compare, demo, estimators, eval, experiments, matrix, rbsim, reproduce, run, sim};
 
 /// segslam's task runner.
 #[derive(Debug, Parser)]
@@ -42,6 +42,9 @@ enum Task {
     Experiment(experiments::ExperimentArgs),
     /// Two folders of JSON outputs compared number by number (timings aside).
     Compare(compare::CompareArgs),
+    /// The benchmark matrix: estimators x worlds x datasets x seeds, one JSON per cell, and
+    /// its report (Table 1, consistency, accuracy, loops, Fig. 17, cost growth).
+    Matrix(matrix::MatrixArgs),
 }
 
 /// Every task with whether it is built yet and, if not, the issue that builds it.
@@ -55,6 +58,7 @@ const TASKS: &[(&str, Option<&str>)] = &[
     ("eval", None),
     ("experiment", None),
     ("compare", None),
+    ("matrix", None),
 ];
 
 fn list_tasks() {
@@ -81,6 +85,7 @@ fn command(registry: &Registry) -> clap::Command {
     Cli::command()
         .mut_subcommand("run", |c| c.mut_arg("estimator", with_choices))
         .mut_subcommand("experiment", |c| c.mut_arg("estimators", with_choices))
+        .mut_subcommand("matrix", |c| c.mut_arg("estimators", with_choices))
 }
 
 /// Parses `args` (the first is the program's name) and runs the task, with the estimators
@@ -112,6 +117,7 @@ where
         Some(Task::Eval(args)) => eval::run(&args),
         Some(Task::Experiment(args)) => experiments::run(&args, &registry),
         Some(Task::Compare(args)) => compare::run(&args),
+        Some(Task::Matrix(args)) => matrix::run(&args, &registry),
     }
 }
 

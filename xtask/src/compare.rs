@@ -33,6 +33,7 @@ const TIMING_KEYS: &[&str] = &[
     "host",
     "unix_time",
     "git_revision",
+    "timings",
 ];
 
 /// Arguments of `cargo xtask compare`.
@@ -115,6 +116,17 @@ fn walk(a: &Value, b: &Value, path: &str, ignore: &BTreeSet<String>, t: &mut Tal
 }
 
 /// Runs `cargo xtask compare`.
+/// The differences between two JSON values, the timing and provenance keys skipped (as
+/// `cargo xtask compare` reports them).
+#[cfg(test)]
+pub(crate) fn differences(a: &Value, b: &Value) -> Vec<String> {
+    let ignore: BTreeSet<String> = TIMING_KEYS.iter().map(|k| (*k).to_string()).collect();
+    let mut t = Tally::default();
+    walk(a, b, "", &ignore, &mut t);
+    t.differences.extend(t.new_keys.iter().map(|k| format!("{k}: new after")));
+    t.differences
+}
+
 pub(crate) fn run(args: &CompareArgs) -> Result<()> {
     let ignore: BTreeSet<String> = match &args.ignore {
         Some(keys) => keys.iter().cloned().collect(),

@@ -35,9 +35,9 @@ use segslam_eval::loops::{RevisitConfig, closure_error, find_revisits, path_leng
 use segslam_eval::nees::MonteCarloNees;
 use segslam_geometry::Pose2;
 use segslam_pipeline::{FinishView, Registry, StepHook, StepView};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
-mod corridor;
+pub(crate) mod corridor;
 
 use crate::report::{Provenance, provenance, workspace_target, write_json};
 use crate::run::{Finished, Outputs, RunArgs, execute_with, prepare};
@@ -127,7 +127,7 @@ impl ExperimentArgs {
 /// Which map features each step paired with, when each was made and (map joining) which
 /// features merged into which.
 #[derive(Default)]
-struct PairingLog {
+pub(crate) struct PairingLog {
     /// Feature ids paired at each step.
     paired: Vec<Vec<u64>>,
     /// Step at which each feature was added.
@@ -180,24 +180,24 @@ impl StepHook for PairingLog {
 }
 
 /// One loop closure of one run.
-#[derive(Debug, Clone, Serialize)]
-struct Closure {
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(crate) struct Closure {
     /// Path (m) of the reference at the return.
-    path_m: f64,
+    pub(crate) path_m: f64,
     /// Steps of the window.
-    start: usize,
-    end: usize,
+    pub(crate) start: usize,
+    pub(crate) end: usize,
     /// The old step the closure is judged against.
-    old: usize,
+    pub(crate) old: usize,
     /// Pairings in the window with features made at least `min_gap` of path before it.
-    old_pairings: usize,
+    pub(crate) old_pairings: usize,
     /// Pairings in the window with features of another wall line (simulated only).
-    mismatched: Option<usize>,
+    pub(crate) mismatched: Option<usize>,
     /// Closure error (m, degrees).
-    error_m: f64,
-    error_deg: f64,
+    pub(crate) error_m: f64,
+    pub(crate) error_deg: f64,
     /// The verdict.
-    closed: bool,
+    pub(crate) closed: bool,
 }
 
 /// One run's numbers.
@@ -233,7 +233,11 @@ struct RunRow {
     nees: Vec<Option<f64>>,
 }
 
-fn closures(finished: &Finished, log: &PairingLog, labelled: bool) -> Result<Vec<Closure>> {
+pub(crate) fn closures(
+    finished: &Finished,
+    log: &PairingLog,
+    labelled: bool,
+) -> Result<Vec<Closure>> {
     let records = &finished.records;
     let Some(reference) = records.iter().map(|r| r.reference).collect::<Option<Vec<Pose2>>>()
     else {

@@ -25,6 +25,7 @@ mod estimators;
 mod eval;
 mod experiments;
 mod mapplot;
+mod matrix;
 mod plot;
 mod rbsim;
 mod report;

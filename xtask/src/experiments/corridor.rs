@@ -12,7 +12,7 @@ use anyhow::{Context, Result, bail};
 use segslam_eval::loops::path_lengths;
 use segslam_geometry::Pose2;
 use segslam_pipeline::Registry;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::quiet;
 use crate::plot::{Figure, Panel, Series, write as write_figure};
@@ -20,7 +20,7 @@ use crate::report::{provenance, write_json};
 use crate::run::{Outputs, RunArgs, execute_with, prepare};
 
 /// One estimator's heading variance along the route.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub(crate) struct Trace {
     /// Registered name.
     pub(crate) estimator: String,
@@ -42,7 +42,8 @@ pub(crate) struct Trace {
     pub(crate) anees: Option<f64>,
 }
 
-fn trace(
+/// The heading variance along the route of a run with a reference.
+pub(crate) fn trace(
     estimator: &str,
     records: &[segslam_pipeline::StepRecord],
     anees: Option<f64>,

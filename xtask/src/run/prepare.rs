@@ -61,7 +61,11 @@ fn walls_of(world: &World) -> Vec<[Vector2<f64>; 2]> {
 }
 
 /// The configuration file's or `preset`, with the command line's overrides.
-fn base_config(args: &RunArgs, preset: RunConfig, registry: &Registry) -> Result<RunConfig> {
+pub(crate) fn base_config(
+    args: &RunArgs,
+    preset: RunConfig,
+    registry: &Registry,
+) -> Result<RunConfig> {
     let mut config = match &args.config {
         Some(path) => {
             let text = std::fs::read_to_string(path)
