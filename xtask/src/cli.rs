@@ -32,7 +32,8 @@ enum Task {
     Estimators(estimators::EstimatorsArgs),
     /// Reproduce the paper's Section 2 figures (inconsistency study).
     Reproduce(reproduce::ReproduceArgs),
-    /// Simulate a built-in world and write a CARMEN log with ground truth.
+    /// Simulate a built-in world, a generated floor or a world file and write a CARMEN log
+    /// with ground truth.
     Sim(sim::SimArgs),
     /// Simulate a range-bearing point-landmark run and write it as an rb-log.
     Rbsim(rbsim::RbSimArgs),

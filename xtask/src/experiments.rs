@@ -291,7 +291,7 @@ fn one_run(
     plots: bool,
 ) -> Result<RunRow> {
     let prepared = prepare(args, registry)?;
-    let labelled = args.sim.is_some();
+    let labelled = args.sim.is_some() || args.world.is_some();
     let outputs = Outputs { mcap: false, plots, progress: false, map_every: 0, max_scans: None };
     let mut log = PairingLog::default();
     let finished = execute_with(prepared, outputs, out, &mut [&mut log])?;

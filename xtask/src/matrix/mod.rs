@@ -301,8 +301,14 @@ pub(crate) fn run(args: &MatrixArgs, registry: &Registry) -> Result<()> {
         }
         todo.push(cell);
     }
-    // The real logs first: the longest cells, so that the pool ends evenly.
-    todo.sort_by_key(|c| !matches!(c.spec, SourceSpec::Dataset { .. }));
+    // A queue that hands out the longest cells first (the real logs, then Belgioioso, then
+    // the simulations), so that the pool ends evenly: a long cell left for the end would run
+    // alone.
+    todo.sort_by_key(|c| match c.spec {
+        SourceSpec::Dataset { .. } => 0,
+        SourceSpec::Belgioioso => 1,
+        _ => 2,
+    });
     let jobs = args
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, std::num::NonZero::get))
@@ -319,38 +325,50 @@ pub(crate) fn run(args: &MatrixArgs, registry: &Registry) -> Result<()> {
         .context("starting the thread pool")?;
     let finished = AtomicUsize::new(0);
     let runs = out.join("runs");
-    let results: Vec<Result<Option<String>>> = pool.install(|| {
-        use rayon::prelude::*;
-        todo.par_iter()
-            .map(|cell| {
-                let t = Instant::now();
-                let result = cell.run(&options, registry, &runs);
-                write_json(&cell_file(&out, &cell.key), &result)?;
-                let k = finished.fetch_add(1, Ordering::SeqCst) + 1;
-                let what = match (&result.error, &result.summary) {
-                    (Some(e), _) => format!("FAILED: {e}"),
-                    (None, Some(s)) => format!(
-                        "{} features, ATE {}, relations {}",
-                        s.features,
-                        s.ate_rmse.map_or("–".into(), |a| format!("{a:.3} m")),
-                        s.relations
-                            .as_ref()
-                            .map_or("–".into(), |r| format!("{:.3} m", r.trans_mean))
-                    ),
-                    (None, None) => "no summary".into(),
-                };
-                eprintln!(
-                    "[{k}/{}] {} {} {}: {:.1} s, {what}",
-                    todo.len(),
-                    cell.key.source,
-                    cell.key.estimator,
-                    cell.key.seed.map_or("log".into(), |s| format!("seed {s}")),
-                    t.elapsed().as_secs_f64()
-                );
-                Ok(result.error.map(|e| format!("{}: {e}", cell.key.rel_path().display())))
-            })
-            .collect()
+    let next = AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::new());
+    let one = |cell: &Cell| -> Result<Option<String>> {
+        let t = Instant::now();
+        let result = cell.run(&options, registry, &runs);
+        write_json(&cell_file(&out, &cell.key), &result)?;
+        let k = finished.fetch_add(1, Ordering::SeqCst) + 1;
+        let what = match (&result.error, &result.summary) {
+            (Some(e), _) => format!("FAILED: {e}"),
+            (None, Some(s)) => format!(
+                "{} features, ATE {}, relations {}",
+                s.features,
+                s.ate_rmse.map_or("–".into(), |a| format!("{a:.3} m")),
+                s.relations.as_ref().map_or("–".into(), |r| format!("{:.3} m", r.trans_mean))
+            ),
+            (None, None) => "no summary".into(),
+        };
+        eprintln!(
+            "[{k}/{}] {} {} {}: {:.1} s, {what}",
+            todo.len(),
+            cell.key.source,
+            cell.key.estimator,
+            cell.key.seed.map_or("log".into(), |s| format!("seed {s}")),
+            t.elapsed().as_secs_f64()
+        );
+        Ok(result.error.map(|e| format!("{}: {e}", cell.key.rel_path().display())))
+    };
+    pool.scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|_| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(cell) = todo.get(i) else { break };
+                    let r = one(cell);
+                    if let Ok(mut v) = results.lock() {
+                        v.push((i, r));
+                    }
+                }
+            });
+        }
     });
+    let mut results = results.into_inner().map_err(|_| anyhow::anyhow!("a cell panicked"))?;
+    results.sort_by_key(|r| r.0);
+    let results = results.into_iter().map(|r| r.1);
     let mut failed = Vec::new();
     for r in results {
         if let Some(e) = r? {
