@@ -171,9 +171,10 @@ pub(crate) struct Figure {
     pub(crate) panel_size: Option<(u32, u32)>,
 }
 
-/// The colour of series `i` (a colour-blind-friendly cycle).
+/// The colour of series `i`: a colour-blind-friendly cycle of eight (Okabe-Ito), then six
+/// darker ones for figures with many series (the matrix's estimators).
 fn colour(i: usize) -> RGBColor {
-    const CYCLE: [RGBColor; 8] = [
+    const CYCLE: [RGBColor; 14] = [
         RGBColor(0, 114, 178),
         RGBColor(213, 94, 0),
         RGBColor(0, 158, 115),
@@ -182,6 +183,12 @@ fn colour(i: usize) -> RGBColor {
         RGBColor(230, 159, 0),
         RGBColor(0, 0, 0),
         RGBColor(120, 120, 120),
+        RGBColor(128, 0, 38),
+        RGBColor(102, 102, 0),
+        RGBColor(84, 39, 143),
+        RGBColor(1, 102, 94),
+        RGBColor(140, 81, 10),
+        RGBColor(197, 27, 125),
     ];
     CYCLE[i % CYCLE.len()]
 }

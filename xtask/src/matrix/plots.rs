@@ -18,9 +18,9 @@ fn thin(x: &[f64], y: &[f64]) -> (Vec<f64>, Vec<f64>) {
     (x.iter().step_by(k).copied().collect(), y.iter().step_by(k).copied().collect())
 }
 
-/// The colour and style of estimator `k`: the palette's eight colours, solid then dashed.
+/// The colour of estimator `k` (the palette has fourteen; beyond, lines are dashed).
 fn styled(s: Series, k: usize) -> Series {
-    let style = if (k / 8) % 2 == 1 && s.style == Style::Line { Style::Dashed } else { s.style };
+    let style = if (k / 14) % 2 == 1 && s.style == Style::Line { Style::Dashed } else { s.style };
     s.colour(k).styled(style)
 }
 
@@ -92,7 +92,8 @@ pub(crate) fn write_figures(
     if !datasets.is_empty() {
         let m = t.estimators.len().max(1) as f64;
         let mut series = Vec::new();
-        for (k, e) in t.estimators.iter().enumerate() {
+        // Dead reckoning is drawn as a line per log: the `odometry` estimator is the same.
+        for (k, e) in t.estimators.iter().enumerate().filter(|(_, e)| e.as_str() != "odometry") {
             let (mut x, mut y) = (Vec::new(), Vec::new());
             for (d, name) in datasets.iter().enumerate() {
                 if let Some(r) = t.accuracy.iter().find(|r| &r.source == name && &r.estimator == e)
@@ -104,16 +105,20 @@ pub(crate) fn write_figures(
             }
             series.push(Series::line(e, x, y).styled(Style::Points).colour(k));
         }
-        let (mut x, mut y) = (Vec::new(), Vec::new());
+        let mut first = true;
         for (d, name) in datasets.iter().enumerate() {
             if let Some((dr, _)) =
                 t.accuracy.iter().find(|r| &r.source == name).and_then(|r| r.dead_reckoning)
             {
-                x.extend([d as f64 - 0.4, d as f64 + 0.4, f64::NAN]);
-                y.extend([dr, dr, f64::NAN]);
+                let label = if first { "dead reckoning" } else { "" };
+                first = false;
+                let x = vec![d as f64 - 0.4, d as f64 + 0.4];
+                series.push(Series::line(label, x, vec![dr, dr]).colour(6).styled(Style::Dashed));
             }
         }
-        series.push(Series::line("dead reckoning", x, y).colour(6).styled(Style::Dashed));
+        // Room above the data for the legend (its fourteen lines take the top 40 %).
+        let ys = series.iter().flat_map(|s| s.y.iter().copied()).filter(|v| *v > 0.0);
+        let (lo, hi) = ys.fold((f64::INFINITY, 0.0f64), |(a, b), v| (a.min(v), b.max(v)));
         write(
             &Figure {
                 name: "relations".into(),
@@ -124,6 +129,7 @@ pub(crate) fn write_figures(
                 panels: vec![
                     Panel::new("", "", "translation error (m)", series)
                         .log_y()
+                        .y_range(lo / 1.5, hi * 3000.0)
                         .categories(datasets.clone()),
                 ],
                 panel_size: Some((1200, 640)),
