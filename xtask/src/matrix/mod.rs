@@ -462,6 +462,39 @@ mod tests {
         assert!(args(&["--estimators", "ukf", "--datasets", "none"]).cells(&registry).is_err());
     }
 
+    /// A world file is checked before any cell runs: a malformed one stops the matrix with
+    /// the file and the reason; a good one is a source named after its file.
+    #[test]
+    fn world_files_are_checked_before_the_matrix_starts() {
+        let registry = Registry::builtin();
+        let dir =
+            std::env::temp_dir().join(format!("segslam-matrix-worlds-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("mkdir");
+        let bad = dir.join("bad.json");
+        std::fs::write(
+            &bad,
+            r#"{"name":"x","walls":[[[0,0],[4,0]]],"route":[[1,1],[3,1]],"colour":2}"#,
+        )
+        .expect("write");
+        let bad_s = bad.display().to_string();
+        let e = args(&["--worlds", &bad_s, "--datasets", "none"])
+            .cells(&registry)
+            .expect_err("an unknown field");
+        let text = format!("{e:#}");
+        assert!(text.contains("bad.json") && text.contains("unknown field `colour`"), "{text}");
+        let missing = dir.join("missing.json").display().to_string();
+        let e = args(&["--worlds", &missing, "--datasets", "none"]).cells(&registry);
+        assert!(format!("{:#}", e.expect_err("no file")).contains("missing.json"));
+        let lab = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/world-files/l-lab.json");
+        let lab_s = lab.display().to_string();
+        let (cells, _) = args(&["--worlds", &lab_s, "--datasets", "none", "--estimators", "ekf"])
+            .cells(&registry)
+            .expect("the example file");
+        assert_eq!(cells.len(), 10);
+        assert!(cells.iter().all(|c| c.key.source == "file-l-lab"));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
     fn json(path: &Path) -> serde_json::Value {
         let text = std::fs::read_to_string(path).expect("written");
         serde_json::from_str(&text).expect("json")
