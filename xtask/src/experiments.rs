@@ -348,21 +348,28 @@ fn spread(values: &[f64]) -> String {
     format!("{med:.3} [{:.3}–{:.3}]", v[0], v[v.len() - 1])
 }
 
-/// Monte Carlo statistics of a group of runs of equal length over the steps where every run
-/// has a NEES (the first steps, with a zero covariance, have none): the mean of the ANEES
-/// per step, the fraction of those steps inside the 95 % band, and the band.
-fn monte_carlo(rows: &[&RunRow]) -> Option<(f64, f64, (f64, f64))> {
-    let n = rows.first()?.nees.len();
-    if rows.iter().any(|r| r.nees.len() != n) {
+/// The Monte Carlo NEES statistics (3 dof, 95 %) of runs of equal length over the steps
+/// where every run has a NEES (the first steps, with a zero covariance, have none); none for
+/// runs of different lengths or no common step. The experiments and the matrix share it.
+pub(crate) fn monte_carlo_nees(runs: &[&[Option<f64>]]) -> Option<MonteCarloNees> {
+    let n = runs.first()?.len();
+    if runs.iter().any(|r| r.len() != n) {
         return None;
     }
-    let steps: Vec<usize> = (0..n).filter(|&k| rows.iter().all(|r| r.nees[k].is_some())).collect();
+    let steps: Vec<usize> = (0..n).filter(|&k| runs.iter().all(|r| r[k].is_some())).collect();
     if steps.is_empty() {
         return None;
     }
     let runs: Vec<Vec<f64>> =
-        rows.iter().map(|r| steps.iter().filter_map(|&k| r.nees[k]).collect()).collect();
-    let mc = MonteCarloNees::from_runs(&runs, 3, 0.95).ok()?;
+        runs.iter().map(|r| steps.iter().filter_map(|&k| r[k]).collect()).collect();
+    MonteCarloNees::from_runs(&runs, 3, 0.95).ok()
+}
+
+/// Monte Carlo statistics of a group of runs ([`monte_carlo_nees`]): the mean of the ANEES
+/// per step, the fraction of those steps inside the 95 % band, and the band.
+fn monte_carlo(rows: &[&RunRow]) -> Option<(f64, f64, (f64, f64))> {
+    let nees: Vec<&[Option<f64>]> = rows.iter().map(|r| r.nees.as_slice()).collect();
+    let mc = monte_carlo_nees(&nees)?;
     let inside = mc.anees.iter().filter(|&&a| mc.anees_band.contains(a)).count();
     let mean = mc.anees.iter().sum::<f64>() / mc.anees.len() as f64;
     Some((mean, inside as f64 / mc.anees.len() as f64, (mc.anees_band.lower, mc.anees_band.upper)))

@@ -9,12 +9,13 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use segslam_eval::nees::{MonteCarloNees, median};
+use segslam_eval::nees::median;
 use segslam_pipeline::Registry;
 use serde::{Deserialize, Serialize};
 
 use super::cell::{CellResult, SourceSpec};
 use super::plots;
+use crate::experiments::monte_carlo_nees;
 use crate::report::{Provenance, provenance, write_json};
 
 /// What one invocation of `cargo xtask matrix` did (`runs/matrix-run*.json`).
@@ -205,22 +206,14 @@ fn spread(values: &[f64]) -> Option<(f64, f64, f64)> {
     Some((m, lo, hi))
 }
 
-/// The Monte Carlo ANEES of runs of one length over the steps where every run has a NEES.
+/// The Monte Carlo ANEES per step of two or more runs, and its 95 % band
+/// ([`monte_carlo_nees`]).
 fn monte_carlo(cells: &[&CellResult]) -> Option<(Vec<f64>, (f64, f64))> {
     if cells.len() < 2 {
         return None;
     }
-    let n = cells[0].nees.len();
-    if cells.iter().any(|c| c.nees.len() != n) {
-        return None;
-    }
-    let steps: Vec<usize> = (0..n).filter(|&k| cells.iter().all(|c| c.nees[k].is_some())).collect();
-    if steps.is_empty() {
-        return None;
-    }
-    let runs: Vec<Vec<f64>> =
-        cells.iter().map(|c| steps.iter().filter_map(|&k| c.nees[k]).collect()).collect();
-    let mc = MonteCarloNees::from_runs(&runs, 3, 0.95).ok()?;
+    let nees: Vec<&[Option<f64>]> = cells.iter().map(|c| c.nees.as_slice()).collect();
+    let mc = monte_carlo_nees(&nees)?;
     Some((mc.anees, (mc.anees_band.lower, mc.anees_band.upper)))
 }
 
