@@ -1,0 +1,389 @@
+//! Wheel odometry that calibrates itself against the scan matcher.
+//!
+//! For every increment that both the wheels (`u_w`) and a non-degenerate scan match (`u_s`,
+//! covariance `Σ_s`) measured, the calibrator keeps running least-squares sums of
+//!
+//! - **systematic error**: the scan-matched travel along the wheels' direction of motion
+//!   against the wheels' travel (`d_s = k_d · d_w`: a wheel-radius error), and the scan-matched
+//!   rotation against the wheels' rotation and travel (`θ_s = k_θ · θ_w + b_θ · d_w`: a
+//!   wheel-base error and a drift to one side);
+//! - **noise**: after the systematic part is taken out, the squared residual `e = u_s − ĉ(u_w)`
+//!   along and across the motion and in heading, less the scan match's own variance, regressed
+//!   on the model of [`OdometryNoise`]: `E[e_long²] = α d²`, `E[e_lat²] = β d²`,
+//!   `E[e_θ²] = γ d² + δ θ²`; the noise is then `distance_fraction = √α`,
+//!   `lateral_fraction = √β`, `heading_per_meter = √γ`, `heading_fraction = √δ`.
+//!
+//! Both start from a prior worth [`CalibrationConfig::prior_steps`] steps of the preset (no
+//! systematic error, the preset's noise), so that the first steps use the preset and a long run
+//! uses what the run measured. A residual beyond [`CalibrationConfig::clip_sigmas`] standard
+//! deviations of the current model is clipped to it (a wrong match does not blow the noise
+//! up). Per-dataset hand settings are not needed: intel's poor wheels and fr-clinic's excellent
+//! ones end up with their own noise from the same preset.
+
+use nalgebra::{Matrix2, Matrix3, Vector2};
+use segslam_geometry::{OdometryNoise, Pose2, wrap_angle};
+use serde::{Deserialize, Serialize};
+
+use crate::ScanMatchError;
+use crate::error::check;
+
+/// How the wheel odometry calibrates itself.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationConfig {
+    /// Calibrate the noise.
+    pub noise: bool,
+    /// Calibrate the systematic error (scale of travel and rotation, drift).
+    pub systematic: bool,
+    /// Weight of the prior, in steps.
+    pub prior_steps: f64,
+    /// Travel (m) of a prior step.
+    pub prior_step_distance: f64,
+    /// Rotation (rad) of a prior step.
+    pub prior_step_rotation: f64,
+    /// Residuals beyond this many standard deviations of the current model are clipped.
+    pub clip_sigmas: f64,
+}
+
+impl Default for CalibrationConfig {
+    fn default() -> Self {
+        Self {
+            noise: true,
+            systematic: true,
+            prior_steps: 50.0,
+            prior_step_distance: 0.2,
+            prior_step_rotation: 0.1,
+            clip_sigmas: 4.0,
+        }
+    }
+}
+
+impl CalibrationConfig {
+    /// Checks every parameter.
+    ///
+    /// # Errors
+    /// [`ScanMatchError::Config`] naming the first bad one.
+    pub fn validate(&self) -> Result<(), ScanMatchError> {
+        check("calibration.prior_steps", self.prior_steps, 1e-3, 1e9, "[0.001, 1e9]")?;
+        check(
+            "calibration.prior_step_distance",
+            self.prior_step_distance,
+            1e-3,
+            100.0,
+            "[0.001, 100] m",
+        )?;
+        check(
+            "calibration.prior_step_rotation",
+            self.prior_step_rotation,
+            1e-4,
+            10.0,
+            "[0.0001, 10] rad",
+        )?;
+        check("calibration.clip_sigmas", self.clip_sigmas, 1.0, 1e3, "[1, 1000]")?;
+        Ok(())
+    }
+}
+
+/// The systematic error of the wheels: `d_s = k_d d_w`, `θ_s = k_θ θ_w + b_θ d_w`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Systematic {
+    /// Scale of the travel.
+    pub distance_scale: f64,
+    /// Scale of the rotation.
+    pub rotation_scale: f64,
+    /// Heading drift (rad per metre travelled).
+    pub drift: f64,
+}
+
+impl Systematic {
+    /// No systematic error.
+    pub const NONE: Self = Self { distance_scale: 1.0, rotation_scale: 1.0, drift: 0.0 };
+
+    /// The wheel increment corrected.
+    #[must_use]
+    pub fn correct(&self, u: &Pose2) -> Pose2 {
+        let d = u.x.hypot(u.y);
+        Pose2::new(
+            self.distance_scale * u.x,
+            self.distance_scale * u.y,
+            self.rotation_scale * u.theta + self.drift * d,
+        )
+    }
+}
+
+/// What the calibrator measured so far.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CalibrationState {
+    /// Increments taken.
+    pub steps: usize,
+    /// Residuals clipped.
+    pub clipped: usize,
+    /// The systematic error.
+    pub systematic: Systematic,
+    /// The noise.
+    pub noise: OdometryNoise,
+}
+
+/// Running sums of the calibration (see the module docs).
+#[derive(Debug, Clone)]
+pub struct OdometryCalibrator {
+    config: CalibrationConfig,
+    preset: OdometryNoise,
+    // Systematic: travel scale (Σ d_s d_w, Σ d_w²), rotation [k_θ, b_θ] normal equations.
+    dist: (f64, f64),
+    rot_n: Matrix2<f64>,
+    rot_b: Vector2<f64>,
+    // Noise: long and lat (Σ y d², Σ d⁴), heading 2x2 normal equations on (d², θ²).
+    long: (f64, f64),
+    lat: (f64, f64),
+    head_n: Matrix2<f64>,
+    head_b: Vector2<f64>,
+    state: CalibrationState,
+}
+
+impl OdometryCalibrator {
+    /// A calibrator starting from `preset`.
+    ///
+    /// # Errors
+    /// [`ScanMatchError::Config`] for a bad configuration or preset.
+    pub fn new(config: CalibrationConfig, preset: OdometryNoise) -> Result<Self, ScanMatchError> {
+        config.validate()?;
+        preset.validate().map_err(|e| ScanMatchError::Input {
+            what: "odometry noise preset",
+            why: e.to_string(),
+        })?;
+        let (n0, d0, a0) =
+            (config.prior_steps, config.prior_step_distance, config.prior_step_rotation);
+        let (d2, a2) = (d0 * d0, a0 * a0);
+        let d4 = d2 * d2;
+        // Prior: n0 steps of pure travel d0 and n0 of pure rotation a0, exactly on the model.
+        let mut head_n = Matrix2::zeros();
+        let mut head_b = Vector2::zeros();
+        for (x, target) in [
+            (Vector2::new(d2, 0.0), preset.heading_per_meter.powi(2) * d2),
+            (Vector2::new(0.0, a2), preset.heading_fraction.powi(2) * a2),
+        ] {
+            head_n += n0 * x * x.transpose();
+            head_b += n0 * x * target;
+        }
+        let mut rot_n = Matrix2::zeros();
+        let mut rot_b = Vector2::zeros();
+        for x in [Vector2::new(a0, 0.0), Vector2::new(0.0, d0)] {
+            rot_n += n0 * x * x.transpose();
+            rot_b += n0 * x * x.x; // θ_s = θ_w: k_θ = 1, b_θ = 0
+        }
+        Ok(Self {
+            config,
+            preset,
+            dist: (n0 * d2, n0 * d2),
+            rot_n,
+            rot_b,
+            long: (n0 * d4 * preset.distance_fraction.powi(2), n0 * d4),
+            lat: (n0 * d4 * preset.lateral_fraction.powi(2), n0 * d4),
+            head_n,
+            head_b,
+            state: CalibrationState {
+                steps: 0,
+                clipped: 0,
+                systematic: Systematic::NONE,
+                noise: preset,
+            },
+        })
+    }
+
+    /// What the calibrator measured so far.
+    #[must_use]
+    pub fn state(&self) -> CalibrationState {
+        self.state
+    }
+
+    /// The wheel increment corrected for the systematic error measured so far.
+    #[must_use]
+    pub fn correct(&self, wheel: &Pose2) -> Pose2 {
+        if self.config.systematic { self.state.systematic.correct(wheel) } else { *wheel }
+    }
+
+    /// The covariance of a (corrected) wheel increment under the noise measured so far.
+    #[must_use]
+    pub fn covariance(&self, wheel: &Pose2) -> Matrix3<f64> {
+        if self.config.noise {
+            self.state.noise.covariance(wheel)
+        } else {
+            self.preset.covariance(wheel)
+        }
+    }
+
+    /// Takes one increment measured by the wheels and by a (non-degenerate) scan match.
+    pub fn observe(&mut self, wheel: &Pose2, scan: &Pose2, scan_cov: &Matrix3<f64>) {
+        if !(wheel.is_finite() && scan.is_finite() && scan_cov.iter().all(|v| v.is_finite())) {
+            return;
+        }
+        let d_w = wheel.x.hypot(wheel.y);
+        let a_w = wheel.theta;
+        // Direction of motion (forward if the wheels did not move).
+        let dir = if d_w > 1e-9 { Vector2::new(wheel.x, wheel.y) / d_w } else { Vector2::x() };
+        let perp = Vector2::new(-dir.y, dir.x);
+        let s_xy = Vector2::new(scan.x, scan.y);
+        // Systematic sums.
+        self.dist.0 += dir.dot(&s_xy) * d_w;
+        self.dist.1 += d_w * d_w;
+        let x = Vector2::new(a_w, d_w);
+        self.rot_n += x * x.transpose();
+        self.rot_b += x * scan.theta;
+        // Noise sums, on the residual after the systematic correction.
+        let pred = self.correct(wheel);
+        let pred_cov = self.covariance(&pred);
+        let e = Vector2::new(scan.x - pred.x, scan.y - pred.y);
+        let e_th = wrap_angle(scan.theta - pred.theta);
+        let (e_long, e_lat) = (dir.dot(&e), perp.dot(&e));
+        let s_xy_cov = scan_cov.fixed_view::<2, 2>(0, 0).into_owned();
+        let p_xy_cov = pred_cov.fixed_view::<2, 2>(0, 0).into_owned();
+        let var = |c: &Matrix2<f64>, v: &Vector2<f64>| (v.transpose() * c * v)[(0, 0)];
+        let clip = self.config.clip_sigmas.powi(2);
+        let mut clipped = false;
+        let mut residual = |e2: f64, model: f64, own: f64| {
+            let limit = clip * (model + own);
+            if e2 > limit {
+                clipped = true;
+                limit - own
+            } else {
+                e2 - own
+            }
+        };
+        let y_long = residual(e_long * e_long, var(&p_xy_cov, &dir), var(&s_xy_cov, &dir));
+        let y_lat = residual(e_lat * e_lat, var(&p_xy_cov, &perp), var(&s_xy_cov, &perp));
+        let y_th = residual(e_th * e_th, pred_cov[(2, 2)], scan_cov[(2, 2)]);
+        let d2 = d_w * d_w;
+        self.long.0 += y_long * d2;
+        self.long.1 += d2 * d2;
+        self.lat.0 += y_lat * d2;
+        self.lat.1 += d2 * d2;
+        let h = Vector2::new(d2, a_w * a_w);
+        self.head_n += h * h.transpose();
+        self.head_b += h * y_th;
+        self.state.steps += 1;
+        self.state.clipped += usize::from(clipped);
+        self.refresh();
+    }
+
+    fn refresh(&mut self) {
+        let s = &mut self.state;
+        if self.config.systematic {
+            s.systematic.distance_scale = (self.dist.0 / self.dist.1).clamp(0.5, 2.0);
+            if let Some(sol) = self.rot_n.try_inverse().map(|inv| inv * self.rot_b) {
+                s.systematic.rotation_scale = sol.x.clamp(0.5, 2.0);
+                s.systematic.drift = sol.y.clamp(-0.5, 0.5);
+            }
+        }
+        if self.config.noise {
+            let root = |sum: (f64, f64)| (sum.0 / sum.1).max(0.0).sqrt();
+            s.noise.distance_fraction = root(self.long);
+            s.noise.lateral_fraction = root(self.lat);
+            if let Some(sol) = nonnegative_2x2(&self.head_n, &self.head_b) {
+                s.noise.heading_per_meter = sol.x.sqrt();
+                s.noise.heading_fraction = sol.y.sqrt();
+            }
+        }
+    }
+}
+
+/// The non-negative least-squares solution of the 2x2 normal equations `n x = b`.
+fn nonnegative_2x2(n: &Matrix2<f64>, b: &Vector2<f64>) -> Option<Vector2<f64>> {
+    let free = n.try_inverse().map(|inv| inv * b)?;
+    if free.x >= 0.0 && free.y >= 0.0 {
+        return Some(free);
+    }
+    // One coefficient at zero: the best of the two one-variable fits.
+    let only_x = Vector2::new((b.x / n[(0, 0)]).max(0.0), 0.0);
+    let only_y = Vector2::new(0.0, (b.y / n[(1, 1)]).max(0.0));
+    let cost = |x: &Vector2<f64>| (x.transpose() * n * x)[(0, 0)] - 2.0 * x.dot(b);
+    Some(if cost(&only_x) <= cost(&only_y) { only_x } else { only_y })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal};
+
+    fn preset() -> OdometryNoise {
+        OdometryNoise {
+            distance_fraction: 0.1,
+            lateral_fraction: 0.05,
+            heading_per_meter: 0.05,
+            heading_fraction: 0.05,
+            floor: [1e-8; 3],
+        }
+    }
+
+    /// Wheels with a 3 % travel error, a 5 % rotation error, a drift of 0.01 rad/m and noise
+    /// other than the preset's: the calibrator finds all of them.
+    #[test]
+    fn the_calibrator_finds_the_wheels_systematic_error_and_noise() {
+        let truth = OdometryNoise {
+            distance_fraction: 0.02,
+            lateral_fraction: 0.01,
+            heading_per_meter: 0.01,
+            heading_fraction: 0.03,
+            floor: [0.0; 3],
+        };
+        let mut cal = OdometryCalibrator::new(CalibrationConfig::default(), preset()).expect("ok");
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let std = Normal::new(0.0, 1.0).expect("normal");
+        let scan_sigma = 0.002;
+        let scan_cov = Matrix3::from_diagonal(
+            &[scan_sigma * scan_sigma, scan_sigma * scan_sigma, 1e-6].into(),
+        );
+        for k in 0..20_000 {
+            // Real motion: forward 0.1-0.3 m, turning up to 0.3 rad.
+            let d = 0.1 + 0.2 * ((k * 7919) % 100) as f64 / 100.0;
+            let a = 0.3 * (((k * 104_729) % 200) as f64 / 100.0 - 1.0);
+            let real = Pose2::new(d * (a / 2.0).cos(), d * (a / 2.0).sin(), a);
+            // The wheels: systematic error inverted, plus noise along/across the motion.
+            let (sd, sl) = (truth.distance_fraction * d, truth.lateral_fraction * d);
+            let sh = (truth.heading_per_meter.powi(2) * d * d
+                + truth.heading_fraction.powi(2) * a * a)
+                .sqrt();
+            let dir = Vector2::new(real.x, real.y) / d;
+            let perp = Vector2::new(-dir.y, dir.x);
+            let xy = Vector2::new(real.x, real.y) / 1.03
+                + dir * sd * std.sample(&mut rng)
+                + perp * sl * std.sample(&mut rng);
+            let th = (real.theta - 0.01 * d) / 1.05 + sh * std.sample(&mut rng);
+            let wheel = Pose2::new(xy.x, xy.y, th);
+            let scan = Pose2::new(
+                real.x + scan_sigma * std.sample(&mut rng),
+                real.y + scan_sigma * std.sample(&mut rng),
+                real.theta + 1e-3 * std.sample(&mut rng),
+            );
+            cal.observe(&wheel, &scan, &scan_cov);
+        }
+        let s = cal.state();
+        assert_eq!(s.steps, 20_000);
+        assert!((s.systematic.distance_scale - 1.03).abs() < 0.003, "{s:?}");
+        assert!((s.systematic.rotation_scale - 1.05).abs() < 0.01, "{s:?}");
+        assert!((s.systematic.drift - 0.01).abs() < 0.005, "{s:?}");
+        let n = s.noise;
+        for (got, want) in [
+            (n.distance_fraction, truth.distance_fraction * 1.03),
+            (n.lateral_fraction, truth.lateral_fraction * 1.03),
+            (n.heading_fraction, truth.heading_fraction * 1.05),
+        ] {
+            assert!((got / want - 1.0).abs() < 0.15, "{got} vs {want}: {n:?}");
+        }
+        assert!(n.heading_per_meter < 0.03, "{n:?}");
+    }
+
+    #[test]
+    fn without_observations_the_preset_holds_and_bad_input_is_ignored() {
+        let mut cal = OdometryCalibrator::new(CalibrationConfig::default(), preset()).expect("ok");
+        let u = Pose2::new(0.2, 0.0, 0.1);
+        assert_eq!(cal.correct(&u), u);
+        assert_eq!(cal.covariance(&u), preset().covariance(&u));
+        cal.observe(&Pose2::new(f64::NAN, 0.0, 0.0), &u, &Matrix3::identity());
+        assert_eq!(cal.state().steps, 0);
+        let bad = CalibrationConfig { prior_steps: 0.0, ..CalibrationConfig::default() };
+        assert!(OdometryCalibrator::new(bad, preset()).is_err());
+    }
+}

@@ -1,0 +1,530 @@
+//! The odometry front end: every scan matched against a keyframe (or a small local map of the
+//! last keyframes), the result fused with the wheel odometry in information form, and the
+//! wheels calibrated against the matches.
+//!
+//! **One step.** The wheel increment `u_w` since the previous scan is corrected for the
+//! systematic error measured so far, and its covariance `Q` is the calibrated noise model's
+//! ([`OdometryCalibrator`]). The scan is matched from the guess `T_kp ⊕ u_w` (`T_kp`: the
+//! previous scan's pose in the keyframe's frame) without any prior, which gives the scan-only
+//! increment `u_s = T_kp⁻¹ ⊕ T_kc` with information `I_s = J2ᵀ H J2` (`J2 = J2⊕{T_kp}`, a
+//! rotation, so `⊕` in its second argument is linear and nothing is approximated). Then:
+//!
+//! - **gate**: `(u_s − u_w)ᵀ (Σ_s + Q)⁻¹ (u_s − u_w)` above the χ²(3) quantile of
+//!   [`FrontEndConfig::gate_confidence`] rejects the match (the wheels are used and the keyframe
+//!   restarts);
+//! - **fusion in information form**: `Λ = I_s + Q⁻¹`, `u = u_w + Λ⁻¹ I_s (u_s − u_w)`,
+//!   covariance `Λ⁻¹`. Along a degenerate direction `I_s` is about zero and the wheels decide;
+//!   elsewhere the laser, far more precise, does;
+//! - the increment handed out is the fused one ([`IncrementSource::Fused`]), or the scan-only one
+//!   ([`IncrementSource::ScanMatched`]) unless the match is degenerate (then fused) or failed
+//!   (then the wheels).
+//!
+//! **Keyframes.** The current scan becomes the keyframe when the robot is
+//! [`FrontEndConfig::keyframe_distance`] or [`FrontEndConfig::keyframe_rotation`] away from it,
+//! when fewer than [`FrontEndConfig::keyframe_overlap`] of its points paired, or after a failed or
+//! rejected match. The reference is the last [`FrontEndConfig::local_map_keyframes`] keyframes in
+//! the newest one's frame.
+//!
+//! **Covariance of consecutive increments.** Scans matched against the same keyframe share its
+//! noise, so their increments' errors are correlated (and telescope: the error of the sum over a
+//! keyframe's span is that of the last match alone). Each increment's own covariance is honest
+//! (the NEES tests check it); summing them as independent, as an estimator's prediction does,
+//! overstates the uncertainty of the sum, on the safe side.
+
+use std::collections::VecDeque;
+
+use nalgebra::{Matrix3, Vector3};
+use segslam_geometry::{LaserScan, OdometryNoise, Pose2, chi2_quantile, wrap_angle};
+use serde::{Deserialize, Serialize};
+
+use crate::ScanMatchError;
+use crate::calibrate::{CalibrationConfig, CalibrationState, OdometryCalibrator};
+use crate::error::check;
+use crate::icp::{IcpConfig, MatchFailure, invert_information, match_scan};
+use crate::points::{PointsConfig, Reference, ScanPoints};
+
+/// Where the increments handed to the estimator come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum IncrementSource {
+    /// The wheel odometry alone, with the configured noise (the paper's choice).
+    #[default]
+    Wheel,
+    /// Scan matching alone; the wheels only where the match is degenerate or failed.
+    ScanMatched,
+    /// Scan matching and the (self-calibrated) wheels fused in information form.
+    Fused,
+}
+
+impl IncrementSource {
+    /// Every name, as in configurations and on the command line.
+    pub const NAMES: [&'static str; 3] = ["wheel", "scan-matched", "fused"];
+
+    /// The name.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Wheel => "wheel",
+            Self::ScanMatched => "scan-matched",
+            Self::Fused => "fused",
+        }
+    }
+
+    /// The source of a name.
+    #[must_use]
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "wheel" => Some(Self::Wheel),
+            "scan-matched" => Some(Self::ScanMatched),
+            "fused" => Some(Self::Fused),
+            _ => None,
+        }
+    }
+}
+
+/// The front end's parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrontEndConfig {
+    /// Points and normals.
+    #[serde(default)]
+    pub points: PointsConfig,
+    /// The matcher.
+    #[serde(default)]
+    pub icp: IcpConfig,
+    /// Distance (m) from the keyframe at which the scan becomes the keyframe.
+    pub keyframe_distance: f64,
+    /// Rotation (rad) from the keyframe at which the scan becomes the keyframe.
+    pub keyframe_rotation: f64,
+    /// Overlap below which the scan becomes the keyframe.
+    pub keyframe_overlap: f64,
+    /// Keyframes in the reference (1: the last keyframe alone).
+    pub local_map_keyframes: usize,
+    /// Confidence of the χ² gate between the scan match and the wheels.
+    pub gate_confidence: f64,
+    /// The wheels' self-calibration.
+    #[serde(default)]
+    pub calibration: CalibrationConfig,
+}
+
+impl Default for FrontEndConfig {
+    fn default() -> Self {
+        Self {
+            points: PointsConfig::default(),
+            icp: IcpConfig::default(),
+            keyframe_distance: 0.3,
+            keyframe_rotation: 0.25,
+            keyframe_overlap: 0.7,
+            local_map_keyframes: 1,
+            gate_confidence: 0.999_99,
+            calibration: CalibrationConfig::default(),
+        }
+    }
+}
+
+impl FrontEndConfig {
+    /// Checks every parameter.
+    ///
+    /// # Errors
+    /// [`ScanMatchError::Config`] naming the first bad one.
+    pub fn validate(&self) -> Result<(), ScanMatchError> {
+        self.points.validate()?;
+        self.icp.validate()?;
+        self.calibration.validate()?;
+        check("keyframe_distance", self.keyframe_distance, 0.0, 100.0, "[0, 100] m")?;
+        check("keyframe_rotation", self.keyframe_rotation, 0.0, 10.0, "[0, 10] rad")?;
+        check("keyframe_overlap", self.keyframe_overlap, 0.0, 1.0, "[0, 1]")?;
+        check("local_map_keyframes", self.local_map_keyframes as f64, 1.0, 100.0, "[1, 100]")?;
+        check("gate_confidence", self.gate_confidence, 0.5, 1.0 - 1e-12, "[0.5, 1)")?;
+        Ok(())
+    }
+}
+
+/// What happened to one scan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StepStatus {
+    /// The first scan: it became the keyframe.
+    First,
+    /// Matched; the increment is the scan-only one.
+    Matched,
+    /// Matched; the increment is the fusion with the wheels.
+    Fused,
+    /// Matched, degenerate; the increment is the fusion (the wheels along the weak direction).
+    Degenerate,
+    /// The match failed; the increment is the wheels'.
+    Failed,
+    /// The match disagreed with the wheels beyond the gate; the increment is the wheels'.
+    Rejected,
+}
+
+/// The increment of one scan.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FrontEndStep {
+    /// The increment since the previous scan (robot frame at the previous scan) and its
+    /// covariance; `None` for the first scan, or without wheels and without a match.
+    pub increment: Option<(Pose2, Matrix3<f64>)>,
+    /// What happened.
+    pub status: StepStatus,
+    /// Why the match failed, if it did.
+    pub failure: Option<MatchFailure>,
+    /// The scan-only increment and its covariance, when matched.
+    pub scan_only: Option<(Pose2, Matrix3<f64>)>,
+    /// Inlier pairs of the match.
+    pub inliers: usize,
+    /// Iterations of the match.
+    pub iterations: usize,
+    /// The match's conditioning ([`MatchResult::conditioning`](crate::MatchResult)).
+    pub conditioning: f64,
+    /// Whether the scan became the keyframe.
+    pub keyframe: bool,
+}
+
+/// Counts over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct FrontEndStats {
+    /// Scans taken.
+    pub scans: usize,
+    /// Matched (scan-only or fused, not degenerate).
+    pub matched: usize,
+    /// Matched but degenerate.
+    pub degenerate: usize,
+    /// Failed matches.
+    pub failed: usize,
+    /// Matches rejected by the gate.
+    pub rejected: usize,
+    /// Keyframes made.
+    pub keyframes: usize,
+    /// Mean iterations of the matches.
+    pub mean_iterations: f64,
+    /// The calibration at the end.
+    pub calibration: Option<CalibrationState>,
+}
+
+#[derive(Debug, Clone)]
+struct Keyframe {
+    /// `frontend_from_keyframe`.
+    pose: Pose2,
+    points: ScanPoints,
+}
+
+/// The front end (see the module docs).
+#[derive(Debug)]
+pub struct ScanOdometry {
+    source: IncrementSource,
+    config: FrontEndConfig,
+    calibrator: OdometryCalibrator,
+    keyframes: VecDeque<Keyframe>,
+    reference: Option<Reference>,
+    /// The previous scan's pose in the newest keyframe's frame.
+    keyframe_from_previous: Pose2,
+    /// The last increment handed out (the guess without wheels).
+    last_increment: Pose2,
+    gate: f64,
+    stats: FrontEndStats,
+    iterations: usize,
+}
+
+impl ScanOdometry {
+    /// A front end producing `source` increments; `preset` is the wheels' noise before any
+    /// calibration.
+    ///
+    /// # Errors
+    /// [`ScanMatchError::Config`] for a bad configuration.
+    pub fn new(
+        source: IncrementSource,
+        config: FrontEndConfig,
+        preset: OdometryNoise,
+    ) -> Result<Self, ScanMatchError> {
+        config.validate()?;
+        let gate =
+            chi2_quantile(3.0, config.gate_confidence).map_err(|_| ScanMatchError::Config {
+                what: "gate_confidence",
+                value: config.gate_confidence,
+                range: "[0.5, 1)",
+            })?;
+        Ok(Self {
+            source,
+            config,
+            calibrator: OdometryCalibrator::new(config.calibration, preset)?,
+            keyframes: VecDeque::new(),
+            reference: None,
+            keyframe_from_previous: Pose2::IDENTITY,
+            last_increment: Pose2::IDENTITY,
+            gate,
+            stats: FrontEndStats::default(),
+            iterations: 0,
+        })
+    }
+
+    /// Counts so far, with the calibration.
+    #[must_use]
+    pub fn stats(&self) -> FrontEndStats {
+        let mut s = self.stats;
+        let matches = s.matched + s.degenerate + s.rejected;
+        s.mean_iterations = if matches > 0 { self.iterations as f64 / matches as f64 } else { 0.0 };
+        s.calibration = Some(self.calibrator.state());
+        s
+    }
+
+    fn new_keyframe(&mut self, points: ScanPoints, pose_in_keyframe: Pose2) {
+        let pose =
+            self.keyframes.back().map_or(Pose2::IDENTITY, |k| k.pose.compose(&pose_in_keyframe));
+        self.keyframes.push_back(Keyframe { pose, points });
+        while self.keyframes.len() > self.config.local_map_keyframes {
+            self.keyframes.pop_front();
+        }
+        let newest = pose.inverse();
+        self.reference = Some(Reference::new(
+            self.keyframes.iter().map(|k| (&k.points, newest.compose(&k.pose))),
+        ));
+        self.keyframe_from_previous = Pose2::IDENTITY;
+        self.stats.keyframes += 1;
+    }
+
+    fn restart(&mut self, points: ScanPoints) {
+        self.keyframes.clear();
+        self.new_keyframe(points, Pose2::IDENTITY);
+    }
+
+    /// Takes one scan with the wheel increment since the previous scan (and its covariance
+    /// under the preset noise, which the calibration replaces when it is on).
+    ///
+    /// # Errors
+    /// [`ScanMatchError::Input`] for a non-finite wheel increment or covariance.
+    pub fn step(
+        &mut self,
+        scan: &LaserScan,
+        wheel: Option<(Pose2, Matrix3<f64>)>,
+    ) -> Result<FrontEndStep, ScanMatchError> {
+        if let Some((u, q)) = &wheel
+            && !(u.is_finite() && q.iter().all(|v| v.is_finite()))
+        {
+            return Err(ScanMatchError::Input {
+                what: "wheel increment",
+                why: format!("not finite: {u}, covariance {q}"),
+            });
+        }
+        self.stats.scans += 1;
+        let points = ScanPoints::from_scan(scan, &self.config.points);
+        let raw_wheel = wheel.map(|(u, _)| u);
+        let wheel = wheel.map(|(u, q)| {
+            let corrected = self.calibrator.correct(&u);
+            let cov = if self.config.calibration.noise {
+                self.calibrator.covariance(&corrected)
+            } else {
+                q
+            };
+            (corrected, cov)
+        });
+        let mut out = FrontEndStep {
+            increment: None,
+            status: StepStatus::First,
+            failure: None,
+            scan_only: None,
+            inliers: 0,
+            iterations: 0,
+            conditioning: 0.0,
+            keyframe: false,
+        };
+        let Some(reference) = &self.reference else {
+            self.restart(points);
+            out.keyframe = true;
+            out.increment = wheel;
+            return Ok(out);
+        };
+        let guess_u = wheel.map_or(self.last_increment, |(u, _)| u);
+        let t_kp = self.keyframe_from_previous;
+        let guess = t_kp.compose(&guess_u);
+        let matched = match_scan(reference, &points, &guess, &self.config.icp);
+        let m = match matched {
+            Ok(m) => m,
+            Err(failure) => {
+                self.stats.failed += 1;
+                out.status = StepStatus::Failed;
+                out.failure = Some(failure);
+                out.increment = wheel;
+                self.restart(points);
+                out.keyframe = true;
+                if let Some((u, _)) = wheel {
+                    self.last_increment = u;
+                }
+                return Ok(out);
+            }
+        };
+        self.iterations += m.iterations;
+        out.inliers = m.inliers;
+        out.iterations = m.iterations;
+        out.conditioning = m.conditioning;
+        // The match as an increment from the previous scan: u = T_kp⁻¹ ⊕ T_kc, linear in u.
+        let j2 = t_kp.j_compose_wrt_second();
+        let u_s = t_kp.between(&m.pose);
+        let info_s = j2.transpose() * m.information * j2;
+        let cov_s = invert_information(&info_s);
+        out.scan_only = Some((u_s, cov_s));
+        let degenerate = m.degenerate.is_some();
+        let (increment, status) = match wheel {
+            Some((u_w, q)) => {
+                let e =
+                    Vector3::new(u_s.x - u_w.x, u_s.y - u_w.y, wrap_angle(u_s.theta - u_w.theta));
+                let d2 = (cov_s + q)
+                    .try_inverse()
+                    .map_or(f64::INFINITY, |s| (e.transpose() * s * e)[(0, 0)]);
+                if d2 > self.gate {
+                    self.stats.rejected += 1;
+                    out.status = StepStatus::Rejected;
+                    out.increment = Some((u_w, q));
+                    self.restart(points);
+                    out.keyframe = true;
+                    self.last_increment = u_w;
+                    return Ok(out);
+                }
+                if !degenerate && let Some(raw) = raw_wheel {
+                    self.calibrator.observe(&raw, &u_s, &cov_s);
+                }
+                let q_inv = invert_information(&q);
+                let lambda = info_s + q_inv;
+                let cov_f = invert_information(&lambda);
+                let du = cov_f * info_s * e;
+                let u_f = Pose2::new(u_w.x + du.x, u_w.y + du.y, wrap_angle(u_w.theta + du.z));
+                match (self.source, degenerate) {
+                    (_, true) => ((u_f, cov_f), StepStatus::Degenerate),
+                    (IncrementSource::ScanMatched, false) => ((u_s, cov_s), StepStatus::Matched),
+                    _ => ((u_f, cov_f), StepStatus::Fused),
+                }
+            }
+            None => (
+                (u_s, cov_s),
+                if degenerate { StepStatus::Degenerate } else { StepStatus::Matched },
+            ),
+        };
+        if degenerate {
+            self.stats.degenerate += 1;
+        } else {
+            self.stats.matched += 1;
+        }
+        out.status = status;
+        out.increment = Some(increment);
+        self.last_increment = increment.0;
+        let t_kc = t_kp.compose(&increment.0);
+        if t_kc.x.hypot(t_kc.y) >= self.config.keyframe_distance
+            || t_kc.theta.abs() >= self.config.keyframe_rotation
+            || m.overlap < self.config.keyframe_overlap
+        {
+            self.new_keyframe(points, t_kc);
+            out.keyframe = true;
+        } else {
+            self.keyframe_from_previous = t_kc;
+        }
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_scans::room_scan;
+
+    fn noise() -> OdometryNoise {
+        OdometryNoise {
+            distance_fraction: 0.1,
+            lateral_fraction: 0.05,
+            heading_per_meter: 0.05,
+            heading_fraction: 0.05,
+            floor: [1e-8; 3],
+        }
+    }
+
+    fn fixed(source: IncrementSource) -> ScanOdometry {
+        let mut config = FrontEndConfig::default();
+        config.calibration.noise = false;
+        config.calibration.systematic = false;
+        ScanOdometry::new(source, config, noise()).expect("valid")
+    }
+
+    fn wheel(u: Pose2) -> Option<(Pose2, Matrix3<f64>)> {
+        Some((u, noise().covariance(&u)))
+    }
+
+    #[test]
+    fn in_a_room_the_laser_decides_and_in_a_corridor_the_wheels_fill_in_along_it() {
+        let truth = Pose2::new(0.2, 0.03, 0.05);
+        let odo = Pose2::new(0.23, 0.0, 0.04); // the wheels are off by 3 cm, 3 cm, 0.01 rad
+        for (w, h, degenerate) in [(4.0, 3.0, false), (1000.0, 1.0, true)] {
+            let mut fe = fixed(IncrementSource::Fused);
+            let first = fe.step(&room_scan(&Pose2::IDENTITY, w, h), None).expect("ok");
+            assert_eq!(first.status, StepStatus::First);
+            assert!(first.increment.is_none() && first.keyframe);
+            let step = fe.step(&room_scan(&truth, w, h), wheel(odo)).expect("ok");
+            let (u, cov) = step.increment.expect("an increment");
+            assert!((u.y - truth.y).abs() < 1e-3 && (u.theta - truth.theta).abs() < 1e-4, "{u}");
+            if degenerate {
+                assert_eq!(step.status, StepStatus::Degenerate);
+                // Along the corridor only the wheels know: the fused x is theirs.
+                assert!((u.x - odo.x).abs() < 1e-3, "{u}");
+                assert!((cov[(0, 0)] - noise().covariance(&odo)[(0, 0)]).abs() < 1e-6);
+            } else {
+                assert_eq!(step.status, StepStatus::Fused);
+                assert!((u.x - truth.x).abs() < 1e-3, "{u}");
+                assert!(cov[(0, 0)] < 1e-2 * noise().covariance(&odo)[(0, 0)]);
+            }
+        }
+    }
+
+    #[test]
+    fn failed_and_rejected_matches_fall_back_to_the_wheels() {
+        let mut fe = fixed(IncrementSource::ScanMatched);
+        fe.step(&room_scan(&Pose2::IDENTITY, 4.0, 3.0), None).expect("ok");
+        // An empty scan: nothing to match.
+        let empty = LaserScan::new(1.0, vec![], vec![], 0.05, 30.0, Pose2::IDENTITY).expect("ok");
+        let odo = Pose2::new(0.1, 0.0, 0.0);
+        let step = fe.step(&empty, wheel(odo)).expect("ok");
+        assert_eq!(step.status, StepStatus::Failed);
+        assert!(matches!(step.failure, Some(MatchFailure::TooFewPoints { have: 0, .. })));
+        assert_eq!(step.increment, wheel(odo));
+        // The wheels say 0.1 m; the scans say 0.5 m: far outside the gate.
+        let mut fe = fixed(IncrementSource::ScanMatched);
+        fe.step(&room_scan(&Pose2::IDENTITY, 4.0, 3.0), None).expect("ok");
+        let step = fe.step(&room_scan(&Pose2::new(0.5, 0.0, 0.0), 4.0, 3.0), wheel(odo));
+        let step = step.expect("ok");
+        assert_eq!(step.status, StepStatus::Rejected);
+        assert_eq!(step.increment, wheel(odo));
+        let stats = fe.stats();
+        assert_eq!((stats.rejected, stats.scans), (1, 2));
+    }
+
+    #[test]
+    fn bad_input_is_an_error_and_bad_configs_are_refused() {
+        let mut fe = fixed(IncrementSource::Fused);
+        let scan = room_scan(&Pose2::IDENTITY, 4.0, 3.0);
+        let e = fe.step(&scan, Some((Pose2::new(f64::NAN, 0.0, 0.0), Matrix3::identity())));
+        assert!(matches!(e, Err(ScanMatchError::Input { what: "wheel increment", .. })));
+        let bad = FrontEndConfig { gate_confidence: 1.0, ..FrontEndConfig::default() };
+        assert!(ScanOdometry::new(IncrementSource::Fused, bad, noise()).is_err());
+        let bad = FrontEndConfig { local_map_keyframes: 0, ..FrontEndConfig::default() };
+        assert!(bad.validate().is_err());
+        assert_eq!(IncrementSource::from_name("fused"), Some(IncrementSource::Fused));
+        for name in IncrementSource::NAMES {
+            assert_eq!(IncrementSource::from_name(name).map(IncrementSource::name), Some(name));
+        }
+    }
+
+    #[test]
+    fn a_local_map_of_keyframes_tracks_a_room_exactly() {
+        let mut config = FrontEndConfig { local_map_keyframes: 3, ..FrontEndConfig::default() };
+        config.calibration.noise = false;
+        let mut fe = ScanOdometry::new(IncrementSource::Fused, config, noise()).expect("ok");
+        let mut pose = Pose2::IDENTITY;
+        let mut estimate = Pose2::IDENTITY;
+        let step_u = Pose2::new(0.12, 0.0, 0.06);
+        fe.step(&room_scan(&pose, 4.0, 3.0), None).expect("ok");
+        for _ in 0..20 {
+            pose = pose.compose(&step_u);
+            let odo = Pose2::new(step_u.x * 1.1, 0.01, step_u.theta * 0.9);
+            let s = fe.step(&room_scan(&pose, 4.0, 3.0), wheel(odo)).expect("ok");
+            estimate = estimate.compose(&s.increment.expect("an increment").0);
+        }
+        assert!(estimate.between(&pose).to_vector().norm() < 2e-3, "{estimate} vs {pose}");
+        assert!(fe.stats().keyframes > 3);
+    }
+}
