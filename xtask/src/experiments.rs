@@ -30,11 +30,12 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
+use clap::builder::PossibleValuesParser;
 use clap::{Args, Subcommand};
 use segslam_eval::loops::{RevisitConfig, closure_error, find_revisits, path_lengths};
 use segslam_eval::nees::MonteCarloNees;
 use segslam_geometry::Pose2;
-use segslam_pipeline::{FinishView, Registry, StepHook, StepView};
+use segslam_pipeline::{FinishView, IncrementSource, Registry, StepHook, StepView};
 use serde::{Deserialize, Serialize};
 
 pub(crate) mod corridor;
@@ -64,6 +65,9 @@ pub(crate) struct ExperimentArgs {
     /// Output folder (default: `target/segslam/experiments/<experiment>`).
     #[arg(long, value_name = "DIR", global = true)]
     out: Option<PathBuf>,
+    /// Where the estimators' increments come from (overrides the configuration's).
+    #[arg(long, global = true, value_parser = PossibleValuesParser::new(IncrementSource::NAMES))]
+    increments: Option<String>,
 }
 
 /// The experiments.
@@ -120,7 +124,18 @@ impl ExperimentArgs {
         if let Some(config) = &self.config {
             let _ = write!(c, " --config {}", config.display());
         }
+        if let Some(increments) = &self.increments {
+            let _ = write!(c, " --increments {increments}");
+        }
         c
+    }
+
+    /// The arguments of one run of the experiment: `base` with `estimator`, this
+    /// experiment's configuration and increments, quiet.
+    fn run_args(&self, base: RunArgs, estimator: &str) -> RunArgs {
+        let mut a = quiet(base, estimator, self.config.as_ref());
+        a.increments.clone_from(&self.increments);
+        a
     }
 }
 
@@ -483,7 +498,7 @@ pub(crate) fn run(args: &ExperimentArgs, registry: &Registry) -> Result<()> {
             for w in worlds {
                 for e in &args.estimators {
                     for seed in 1..=*seeds {
-                        let mut a = quiet(RunArgs::sim(w), e, args.config.as_ref());
+                        let mut a = args.run_args(RunArgs::sim(w), e);
                         a.seed = Some(seed);
                         a.uncalibrated = *uncalibrated;
                         let dir = out.join(w).join(e).join(format!("seed-{seed}"));
@@ -512,7 +527,7 @@ pub(crate) fn run(args: &ExperimentArgs, registry: &Registry) -> Result<()> {
             let mut rows = Vec::new();
             for e in &args.estimators {
                 for seed in 0..*seeds {
-                    let mut a = quiet(RunArgs::sim("loop"), e, args.config.as_ref());
+                    let mut a = args.run_args(RunArgs::sim("loop"), e);
                     a.sim = None;
                     a.dataset = Some("belgioioso".into());
                     a.seed = Some(seed);
@@ -549,7 +564,7 @@ pub(crate) fn run(args: &ExperimentArgs, registry: &Registry) -> Result<()> {
                     landmarks: None,
                 })?;
                 for e in &args.estimators {
-                    let mut a = quiet(RunArgs::sim("loop"), e, args.config.as_ref());
+                    let mut a = args.run_args(RunArgs::sim("loop"), e);
                     a.sim = None;
                     a.input = Some(log.clone());
                     a.assoc = Some(assoc.clone());
@@ -572,7 +587,7 @@ pub(crate) fn run(args: &ExperimentArgs, registry: &Registry) -> Result<()> {
             let mut rows = Vec::new();
             for d in datasets {
                 for e in &args.estimators {
-                    let mut a = quiet(RunArgs::sim("loop"), e, args.config.as_ref());
+                    let mut a = args.run_args(RunArgs::sim("loop"), e);
                     a.sim = None;
                     a.dataset = Some(d.clone());
                     let dir = out.join(d).join(e);

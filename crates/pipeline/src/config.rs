@@ -4,6 +4,7 @@ use segslam_association::{AssociatorConfig, JcbbConfig};
 use segslam_estimators::{EkfConfig, Registry};
 use segslam_extraction::ExtractionConfig;
 use segslam_geometry::OdometryNoise;
+use segslam_scanmatch::{FrontEndConfig, IncrementSource};
 use serde::{Deserialize, Serialize};
 
 use crate::source::CarmenOdometry;
@@ -67,6 +68,15 @@ pub struct OdometryModel {
     /// Which odometry of a CARMEN log to use.
     #[serde(default)]
     pub carmen: CarmenOdometry,
+    /// Where the estimator's increments come from: the wheels (`"wheel"`, the paper's
+    /// choice), scan matching (`"scan-matched"`) or both fused (`"fused"`); see
+    /// [`segslam_scanmatch::ScanOdometry`]. Sources of ready-made observations (rb-logs)
+    /// always use the wheels.
+    #[serde(default)]
+    pub increments: IncrementSource,
+    /// The scan-matching front end (unused with `increments = "wheel"`).
+    #[serde(default)]
+    pub front_end: FrontEndConfig,
 }
 
 /// When a scan updates the map. Every scan predicts (so that every scan has a pose in the
@@ -133,6 +143,8 @@ impl RunConfig {
             odometry: OdometryModel {
                 noise: segslam_sim::OdometryConfig::calibrated().noise,
                 carmen: CarmenOdometry::Auto,
+                increments: IncrementSource::Wheel,
+                front_end: FrontEndConfig::default(),
             },
             update: UpdatePolicy::every_scan(),
             association: AssociatorConfig::Jcbb(JcbbConfig::paper()),
@@ -177,6 +189,11 @@ impl RunConfig {
                     floor: [1e-6, 1e-6, 0.05f64.to_radians().powi(2)],
                 },
                 carmen: CarmenOdometry::Auto,
+                // Chosen on intel and mit-csail (`docs/scan-matching.md`): dead reckoning
+                // on the fused increments is 1.74 and 0.59 m against the wheels' 7.38 and
+                // 1.68 m, and ekf + ekf-shape together 4.86 m against 5.98 m.
+                increments: IncrementSource::Fused,
+                front_end: FrontEndConfig::default(),
             },
             update: UpdatePolicy { min_distance: 0.05, min_rotation: 2f64.to_radians() },
             association: AssociatorConfig::Jcbb(jcbb),
@@ -184,6 +201,18 @@ impl RunConfig {
             estimator: EstimatorConfig::new("ekf", &Self::real_ekf())
                 .unwrap_or_else(|_| EstimatorConfig::named("ekf")),
         }
+    }
+
+    /// The [`real`](Self::real) preset with the wheels' increments: for the Belgioioso
+    /// log, whose odometry is synthetic (drawn from the corrected poses with a known noise)
+    /// because the paper's experiment is about that odometry; scan matching would remove
+    /// what the experiment measures.
+    #[must_use]
+    pub fn real_wheels() -> Self {
+        let mut config = Self::real();
+        config.preset = "real-wheels".into();
+        config.odometry.increments = IncrementSource::Wheel;
+        config
     }
 
     /// The EKF parameters of the [`real`](Self::real) preset.
@@ -224,6 +253,8 @@ impl RunConfig {
                     floor: odometry_sd.map(|s| s * s),
                 },
                 carmen: CarmenOdometry::Auto,
+                increments: IncrementSource::Wheel,
+                front_end: FrontEndConfig::default(),
             },
             update: UpdatePolicy::every_scan(),
             association,
@@ -292,6 +323,11 @@ impl RunConfig {
                 });
             }
         }
+        self.odometry.front_end.validate().map_err(|e| PipelineError::Config {
+            what: "odometry.front_end",
+            value: e.to_string(),
+            why: "see the scan matcher's ranges",
+        })?;
         self.association.build()?;
         Ok(registry.validate(&self.estimator)?)
     }

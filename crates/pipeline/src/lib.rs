@@ -63,6 +63,7 @@ pub use config::{ExtractionSettings, OdometryModel, RunConfig, UpdatePolicy};
 pub use error::PipelineError;
 pub use odometry::{Increment, OdometryIntegrator, OdometryStats, ScanStep};
 pub use segslam_estimators::{CovarianceHealth, EstimatorConfig, Registry};
+pub use segslam_scanmatch::{FrontEndConfig, FrontEndStats, IncrementSource, StepStatus};
 pub use slam::{
     FinishView, RunOptions, RunResult, Slam, StepHook, StepRecord, StepView, StopReason,
 };

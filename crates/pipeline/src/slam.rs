@@ -25,9 +25,10 @@ use segslam_estimators::{
 use segslam_eval::nees::pose_nees;
 use segslam_extraction::{BeamLabel, Extraction, ExtractionConfig, Extractor};
 use segslam_geometry::{Gaussian, Observation, Pose2};
+use segslam_scanmatch::{FrontEndStats, IncrementSource, ScanOdometry, StepStatus};
 use serde::{Deserialize, Serialize};
 
-use crate::odometry::{OdometryIntegrator, OdometryStats, ScanStep};
+use crate::odometry::{Increment, OdometryIntegrator, OdometryStats, ScanStep};
 use crate::source::{Source, SourceEvent, SourceInfo, SourceScan};
 use crate::{PipelineError, RunConfig};
 
@@ -61,8 +62,12 @@ pub struct StepRecord {
     pub robot_cov: Matrix3<f64>,
     /// The odometry pose at the scan (odometry frame), if the source has odometry.
     pub odometry_pose: Option<Pose2>,
-    /// The odometry increment since the previous scan (robot frame).
+    /// The increment since the previous scan (robot frame) the estimator predicted with:
+    /// the wheels', or the scan-matching front end's.
     pub increment: Option<Pose2>,
+    /// What the scan-matching front end did at this scan (`None` with `increments = "wheel"`).
+    #[serde(default)]
+    pub front_end: Option<StepStatus>,
     /// The reference pose (ground truth, corrected poses), if the source has one.
     pub reference: Option<Pose2>,
     /// NEES of the robot pose against the reference (paper Eq. 30; 3 dof), when both the
@@ -199,6 +204,9 @@ pub struct RunResult {
     pub stopped: Option<StopReason>,
     /// What the odometry integrator saw.
     pub odometry: OdometryStats,
+    /// What the scan-matching front end did (`None` with `increments = "wheel"`).
+    #[serde(default)]
+    pub front_end: Option<FrontEndStats>,
     /// The extraction configuration used (chosen at the first scan when the run
     /// configuration leaves it open).
     pub extraction: Option<ExtractionConfig>,
@@ -214,6 +222,8 @@ pub struct Slam {
     associator: Box<dyn Associator>,
     extractor: Option<Extractor>,
     estimator: Option<Box<dyn Estimator>>,
+    /// The scan-matching front end, unless the increments come from the wheels.
+    front_end: Option<ScanOdometry>,
     travel: (f64, f64),
     records: Vec<StepRecord>,
     /// What the truth says about each map feature (simulated sources), for the pairing
@@ -383,12 +393,24 @@ impl Slam {
         registry
             .build(&config.estimator, &Gaussian { mean: Pose2::IDENTITY, cov: Matrix3::zeros() })?;
         let extractor = config.extraction.config.map(Extractor::new).transpose()?;
+        let odometry = &config.odometry;
+        let front_end = match odometry.increments {
+            IncrementSource::Wheel => None,
+            source => Some(ScanOdometry::new(source, odometry.front_end, odometry.noise).map_err(
+                |e| PipelineError::Config {
+                    what: "odometry.front_end",
+                    value: e.to_string(),
+                    why: "see the scan matcher's ranges",
+                },
+            )?),
+        };
         Ok(Self {
             config,
             registry,
             associator,
             extractor,
             estimator: None,
+            front_end,
             travel: (0.0, 0.0),
             records: Vec::new(),
             truth: TruthTracker::default(),
@@ -482,7 +504,29 @@ impl Slam {
                 why: "could not be built",
             });
         };
-        if let Some(inc) = &step.increment {
+        let (increment, front_end) = match &mut self.front_end {
+            // Ready-made observations (rb-logs) have no scan to match.
+            Some(fe) if scan.observations.is_none() => {
+                let wheel = step.increment.map(|i| (i.mean, i.cov));
+                let s = fe.step(&scan.scan, wheel).map_err(|e| PipelineError::Source {
+                    source_name: "scan matching".into(),
+                    why: e.to_string(),
+                })?;
+                let increment = s.increment.map(|(mean, cov)| match step.increment {
+                    Some(wheel) => Increment { mean, cov, ..wheel },
+                    None => Increment {
+                        mean,
+                        cov,
+                        messages: 0,
+                        distance: mean.x.hypot(mean.y),
+                        rotation: mean.theta.abs(),
+                    },
+                });
+                (increment, Some(s.status))
+            }
+            _ => (step.increment, None),
+        };
+        if let Some(inc) = &increment {
             estimator.predict(&inc.mean, &inc.cov)?;
             self.travel.0 += inc.distance;
             self.travel.1 += inc.rotation;
@@ -550,7 +594,8 @@ impl Slam {
             robot: robot.mean,
             robot_cov: robot.cov,
             odometry_pose: step.odometry_pose,
-            increment: step.increment.map(|i| i.mean),
+            increment: increment.map(|i| i.mean),
+            front_end,
             reference: scan.reference,
             nees,
             labelled,
@@ -676,6 +721,7 @@ impl Slam {
             health: estimator.map(CovarianceHealth::of_estimator),
             stopped,
             odometry: integrator.stats(),
+            front_end: self.front_end.as_ref().map(ScanOdometry::stats),
             extraction: self.extractor.as_ref().map(|e| *e.config()),
             wall_s: start.elapsed().as_secs_f64(),
         })

@@ -189,6 +189,9 @@ pub struct RunSummary {
     pub covariance_health: Option<CovarianceHealth>,
     /// What the odometry integrator saw.
     pub odometry: OdometryStats,
+    /// What the scan-matching front end did (`None` with `increments = "wheel"`).
+    #[serde(default)]
+    pub front_end: Option<crate::FrontEndStats>,
     /// Why the run stopped early, if it did.
     pub stopped: Option<StopReason>,
 }
@@ -337,6 +340,7 @@ impl RunSummary {
             pairings,
             covariance_health: result.health.clone(),
             odometry: result.odometry,
+            front_end: result.front_end,
             stopped: result.stopped.clone(),
         })
     }

@@ -3,10 +3,13 @@
 //! For every increment that both the wheels (`u_w`) and a non-degenerate scan match (`u_s`,
 //! covariance `Σ_s`) measured, the calibrator keeps running least-squares sums of
 //!
-//! - **systematic error**: the scan-matched travel along the wheels' direction of motion
-//!   against the wheels' travel (`d_s = k_d · d_w`: a wheel-radius error), and the scan-matched
-//!   rotation against the wheels' rotation and travel (`θ_s = k_θ · θ_w + b_θ · d_w`: a
-//!   wheel-base error and a drift to one side);
+//! - **systematic error**: the wheels' travel against the scan-matched travel along the
+//!   wheels' direction of motion (`d_w = α d_s`: a wheel-radius error), and the wheels'
+//!   rotation against the scan-matched rotation and travel (`θ_w = β θ_s + γ d_s`: a
+//!   wheel-base error and a drift to one side), fitted this way round because the scan match
+//!   is the precise one (the converse fit is diluted by the wheels' noise: on intel it
+//!   found a rotation scale of 0.8); the correction is `d = d_w / α`,
+//!   `θ = θ_w / β − γ d_w / (α β)`;
 //! - **noise**: after the systematic part is taken out, the squared residual `e = u_s − ĉ(u_w)`
 //!   along and across the motion and in heading, less the scan match's own variance, regressed
 //!   on the model of [`OdometryNoise`]: `E[e_long²] = α d²`, `E[e_lat²] = β d²`,
@@ -29,7 +32,7 @@ use crate::error::check;
 
 /// How the wheel odometry calibrates itself.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct CalibrationConfig {
     /// Calibrate the noise.
     pub noise: bool,
@@ -49,7 +52,7 @@ impl Default for CalibrationConfig {
     fn default() -> Self {
         Self {
             noise: true,
-            systematic: true,
+            systematic: false,
             prior_steps: 50.0,
             prior_step_distance: 0.2,
             prior_step_rotation: 0.1,
@@ -170,7 +173,7 @@ impl OdometryCalibrator {
         let mut rot_b = Vector2::zeros();
         for x in [Vector2::new(a0, 0.0), Vector2::new(0.0, d0)] {
             rot_n += n0 * x * x.transpose();
-            rot_b += n0 * x * x.x; // θ_s = θ_w: k_θ = 1, b_θ = 0
+            rot_b += n0 * x * x.x; // θ_w = θ_s: β = 1, γ = 0
         }
         Ok(Self {
             config,
@@ -224,12 +227,6 @@ impl OdometryCalibrator {
         let dir = if d_w > 1e-9 { Vector2::new(wheel.x, wheel.y) / d_w } else { Vector2::x() };
         let perp = Vector2::new(-dir.y, dir.x);
         let s_xy = Vector2::new(scan.x, scan.y);
-        // Systematic sums.
-        self.dist.0 += dir.dot(&s_xy) * d_w;
-        self.dist.1 += d_w * d_w;
-        let x = Vector2::new(a_w, d_w);
-        self.rot_n += x * x.transpose();
-        self.rot_b += x * scan.theta;
         // Noise sums, on the residual after the systematic correction.
         let pred = self.correct(wheel);
         let pred_cov = self.covariance(&pred);
@@ -261,6 +258,17 @@ impl OdometryCalibrator {
         let h = Vector2::new(d2, a_w * a_w);
         self.head_n += h * h.transpose();
         self.head_b += h * y_th;
+        // A clipped residual (a wheel jump, a wrong match) stays out of the systematic fit.
+        if !clipped {
+            // Systematic sums: the wheels regressed on the scan match (its noise is far smaller,
+            // so the fit is not diluted by the regressor's noise, as the converse fit would be).
+            let d_s = dir.dot(&s_xy);
+            self.dist.0 += d_w * d_s;
+            self.dist.1 += d_s * d_s;
+            let x = Vector2::new(scan.theta, d_s);
+            self.rot_n += x * x.transpose();
+            self.rot_b += x * a_w;
+        }
         self.state.steps += 1;
         self.state.clipped += usize::from(clipped);
         self.refresh();
@@ -269,10 +277,14 @@ impl OdometryCalibrator {
     fn refresh(&mut self) {
         let s = &mut self.state;
         if self.config.systematic {
-            s.systematic.distance_scale = (self.dist.0 / self.dist.1).clamp(0.5, 2.0);
+            // d_w = α d_s, θ_w = β θ_s + γ d_s; corrected: d = d_w / α,
+            // θ = θ_w / β − γ / (α β) d_w.
+            let alpha = (self.dist.0 / self.dist.1).clamp(0.5, 2.0);
+            s.systematic.distance_scale = 1.0 / alpha;
             if let Some(sol) = self.rot_n.try_inverse().map(|inv| inv * self.rot_b) {
-                s.systematic.rotation_scale = sol.x.clamp(0.5, 2.0);
-                s.systematic.drift = sol.y.clamp(-0.5, 0.5);
+                let beta = sol.x.clamp(0.5, 2.0);
+                s.systematic.rotation_scale = 1.0 / beta;
+                s.systematic.drift = (-sol.y / (alpha * beta)).clamp(-0.5, 0.5);
             }
         }
         if self.config.noise {
@@ -328,7 +340,8 @@ mod tests {
             heading_fraction: 0.03,
             floor: [0.0; 3],
         };
-        let mut cal = OdometryCalibrator::new(CalibrationConfig::default(), preset()).expect("ok");
+        let config = CalibrationConfig { systematic: true, ..CalibrationConfig::default() };
+        let mut cal = OdometryCalibrator::new(config, preset()).expect("ok");
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let std = Normal::new(0.0, 1.0).expect("normal");
         let scan_sigma = 0.002;

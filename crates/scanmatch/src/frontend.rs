@@ -9,9 +9,18 @@
 //! increment `u_s = T_kp⁻¹ ⊕ T_kc` with information `I_s = J2ᵀ H J2` (`J2 = J2⊕{T_kp}`, a
 //! rotation, so `⊕` in its second argument is linear and nothing is approximated). Then:
 //!
-//! - **gate**: `(u_s − u_w)ᵀ (Σ_s + Q)⁻¹ (u_s − u_w)` above the χ²(3) quantile of
-//!   [`FrontEndConfig::gate_confidence`] rejects the match (the wheels are used and the keyframe
-//!   restarts);
+//! - **guesses and gate**: the match is accepted when
+//!   `(u_s − u)ᵀ (Σ_s + k Q)⁻¹ (u_s − u)` is below the χ²(3) quantile of
+//!   [`FrontEndConfig::gate_confidence`] for `u` the wheels' increment or (wheels that jumped:
+//!   a scan whose odometry is from another time, as intel has) the previous increment,
+//!   `k` = [`FrontEndConfig::gate_inflation`] (the gate catches wrong matches, not errors of
+//!   the wheels' noise model); or when it pairs [`FrontEndConfig::trusted_overlap`] of its
+//!   points and is not degenerate. Otherwise the match is tried again from the previous
+//!   increment, from no motion and from the best rotation of a search
+//!   ([`rotation_search`](crate::rotation_search), [`FrontEndConfig::rotation_search`]); if
+//!   none is accepted, the wheels' increment is used and the keyframe restarts. A match
+//!   accepted against the previous increment but not the wheels is used alone (the wheels
+//!   are an outlier: [`FrontEndStats::wheel_outliers`]);
 //! - **fusion in information form**: `Λ = I_s + Q⁻¹`, `u = u_w + Λ⁻¹ I_s (u_s − u_w)`,
 //!   covariance `Λ⁻¹`. Along a degenerate direction `I_s` is about zero and the wheels decide;
 //!   elsewhere the laser, far more precise, does;
@@ -40,7 +49,9 @@ use serde::{Deserialize, Serialize};
 use crate::ScanMatchError;
 use crate::calibrate::{CalibrationConfig, CalibrationState, OdometryCalibrator};
 use crate::error::check;
-use crate::icp::{IcpConfig, MatchFailure, invert_information, match_scan};
+use crate::icp::{
+    IcpConfig, MatchFailure, MatchResult, invert_information, match_scan, rotation_search,
+};
 use crate::points::{PointsConfig, Reference, ScanPoints};
 
 /// Where the increments handed to the estimator come from.
@@ -84,7 +95,7 @@ impl IncrementSource {
 
 /// The front end's parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct FrontEndConfig {
     /// Points and normals.
     #[serde(default)]
@@ -102,9 +113,19 @@ pub struct FrontEndConfig {
     pub local_map_keyframes: usize,
     /// Confidence of the χ² gate between the scan match and the wheels.
     pub gate_confidence: f64,
+    /// Factor on the wheels' covariance in the gate: the gate is there to catch wrong
+    /// matches, which are off by far more than the wheels' noise, not to judge the wheels'
+    /// noise model, which may be too small before the calibration has learnt it (a gate on
+    /// the model alone keeps out exactly the residuals the calibration needs).
+    pub gate_inflation: f64,
     /// The wheels' self-calibration.
     #[serde(default)]
     pub calibration: CalibrationConfig,
+    /// Half-width (rad) of the rotation search tried when every guess fails (0: none).
+    pub rotation_search: f64,
+    /// Overlap above which a non-degenerate match is taken although it disagrees with both
+    /// the wheels and the previous motion (1: never).
+    pub trusted_overlap: f64,
 }
 
 impl Default for FrontEndConfig {
@@ -115,9 +136,12 @@ impl Default for FrontEndConfig {
             keyframe_distance: 0.3,
             keyframe_rotation: 0.25,
             keyframe_overlap: 0.7,
-            local_map_keyframes: 1,
+            local_map_keyframes: 3,
             gate_confidence: 0.999_99,
+            gate_inflation: 25.0,
             calibration: CalibrationConfig::default(),
+            rotation_search: 0.5,
+            trusted_overlap: 0.9,
         }
     }
 }
@@ -136,6 +160,9 @@ impl FrontEndConfig {
         check("keyframe_overlap", self.keyframe_overlap, 0.0, 1.0, "[0, 1]")?;
         check("local_map_keyframes", self.local_map_keyframes as f64, 1.0, 100.0, "[1, 100]")?;
         check("gate_confidence", self.gate_confidence, 0.5, 1.0 - 1e-12, "[0.5, 1)")?;
+        check("rotation_search", self.rotation_search, 0.0, 3.2, "[0, 3.2] rad")?;
+        check("trusted_overlap", self.trusted_overlap, 0.0, 1.0, "[0, 1]")?;
+        check("gate_inflation", self.gate_inflation, 1.0, 1e6, "[1, 1e6]")?;
         Ok(())
     }
 }
@@ -193,6 +220,9 @@ pub struct FrontEndStats {
     pub failed: usize,
     /// Matches rejected by the gate.
     pub rejected: usize,
+    /// Matches that disagreed with the wheels but continued the previous motion: the wheels
+    /// jumped (their increment was not used).
+    pub wheel_outliers: usize,
     /// Keyframes made.
     pub keyframes: usize,
     /// Mean iterations of the matches.
@@ -216,6 +246,9 @@ pub struct ScanOdometry {
     calibrator: OdometryCalibrator,
     keyframes: VecDeque<Keyframe>,
     reference: Option<Reference>,
+    /// The newest keyframe alone (with a local map of several): the match is refined on it,
+    /// and its covariance is that refinement's.
+    newest: Option<Reference>,
     /// The previous scan's pose in the newest keyframe's frame.
     keyframe_from_previous: Pose2,
     /// The last increment handed out (the guess without wheels).
@@ -249,6 +282,7 @@ impl ScanOdometry {
             calibrator: OdometryCalibrator::new(config.calibration, preset)?,
             keyframes: VecDeque::new(),
             reference: None,
+            newest: None,
             keyframe_from_previous: Pose2::IDENTITY,
             last_increment: Pose2::IDENTITY,
             gate,
@@ -278,6 +312,8 @@ impl ScanOdometry {
         self.reference = Some(Reference::new(
             self.keyframes.iter().map(|k| (&k.points, newest.compose(&k.pose))),
         ));
+        self.newest = (self.keyframes.len() > 1)
+            .then(|| Reference::new(self.keyframes.back().map(|k| (&k.points, Pose2::IDENTITY))));
         self.keyframe_from_previous = Pose2::IDENTITY;
         self.stats.keyframes += 1;
     }
@@ -333,57 +369,115 @@ impl ScanOdometry {
             out.increment = wheel;
             return Ok(out);
         };
-        let guess_u = wheel.map_or(self.last_increment, |(u, _)| u);
         let t_kp = self.keyframe_from_previous;
-        let guess = t_kp.compose(&guess_u);
-        let matched = match_scan(reference, &points, &guess, &self.config.icp);
-        let m = match matched {
-            Ok(m) => m,
-            Err(failure) => {
+        // Guesses: the wheels, then (the wheels may have jumped: a scan whose odometry is
+        // from another time) the previous increment and no motion.
+        let mut guesses: Vec<Pose2> = Vec::with_capacity(3);
+        for g in [wheel.map(|(u, _)| u), Some(self.last_increment), Some(Pose2::IDENTITY)]
+            .into_iter()
+            .flatten()
+        {
+            if guesses.iter().all(|h| h.between(&g).to_vector().norm() > 1e-6) {
+                guesses.push(g);
+            }
+        }
+        let mut failure = None;
+        let mut accepted = None;
+        let mut k = 0;
+        while k < guesses.len() {
+            let guess_u = guesses[k];
+            k += 1;
+            if k == guesses.len() && k <= 3 && self.config.rotation_search > 0.0 {
+                // The last guess: should it fail too, search the rotation around the first
+                // (fast turns on poor wheels leave the guesses outside ICP's basin).
+                let first = t_kp.compose(&guesses[0]);
+                let found =
+                    rotation_search(reference, &points, &first, self.config.rotation_search);
+                guesses.push(t_kp.between(&found));
+            }
+            let m = match match_scan(reference, &points, &t_kp.compose(&guess_u), &self.config.icp)
+            {
+                Ok(m) => m,
+                Err(f) => {
+                    failure.get_or_insert(f);
+                    continue;
+                }
+            };
+            // The covariance from the newest keyframe alone: the older keyframes of a local
+            // map sit where the chain of matches put them, an error the covariance of a match
+            // against them leaves out. They make the match more precise and robust (its pose
+            // is kept); the match on the newest keyframe alone, less precise, gives the
+            // covariance, on the safe side.
+            let m = match &self.newest {
+                Some(newest) => match match_scan(newest, &points, &m.pose, &self.config.icp) {
+                    Ok(alone) => MatchResult {
+                        information: alone.information,
+                        cov: alone.cov,
+                        weakest_std: alone.weakest_std,
+                        conditioning: alone.conditioning,
+                        degenerate: alone.degenerate,
+                        ..m
+                    },
+                    Err(_) => m,
+                },
+                None => m,
+            };
+            self.iterations += m.iterations;
+            // The match as an increment from the previous scan: u = T_kp⁻¹ ⊕ T_kc, linear
+            // in u.
+            let j2 = t_kp.j_compose_wrt_second();
+            let u_s = t_kp.between(&m.pose);
+            let info_s = j2.transpose() * m.information * j2;
+            let cov_s = invert_information(&info_s);
+            out.scan_only = Some((u_s, cov_s));
+            out.inliers = m.inliers;
+            out.iterations = m.iterations;
+            out.conditioning = m.conditioning;
+            // The gate: compatible with the wheels, or (wheels that jumped) with the previous
+            // increment.
+            let compatible = |u: &Pose2, q: &Matrix3<f64>| {
+                let e = Vector3::new(u_s.x - u.x, u_s.y - u.y, wrap_angle(u_s.theta - u.theta));
+                (cov_s + q * self.config.gate_inflation)
+                    .try_inverse()
+                    .is_some_and(|s| (e.transpose() * s * e)[(0, 0)] <= self.gate)
+            };
+            let with_wheels = wheel.is_none_or(|(u, q)| compatible(&u, &q));
+            let last = self.last_increment;
+            let smooth = compatible(&last, &self.calibrator.covariance(&last));
+            // A match this good is not a wrong one: the wheels and the previous motion are
+            // both off (a wheel jump as a turn begins).
+            let trusted = m.overlap > self.config.trusted_overlap && m.degenerate.is_none();
+            if with_wheels || smooth || trusted {
+                accepted = Some((m, u_s, info_s, cov_s, with_wheels));
+                break;
+            }
+        }
+        let Some((m, u_s, info_s, cov_s, with_wheels)) = accepted else {
+            if out.scan_only.is_some() {
+                self.stats.rejected += 1;
+                out.status = StepStatus::Rejected;
+            } else {
                 self.stats.failed += 1;
                 out.status = StepStatus::Failed;
-                out.failure = Some(failure);
-                out.increment = wheel;
-                self.restart(points);
-                out.keyframe = true;
-                if let Some((u, _)) = wheel {
-                    self.last_increment = u;
-                }
-                return Ok(out);
+                out.failure = failure;
             }
+            out.increment = wheel;
+            self.restart(points);
+            out.keyframe = true;
+            if let Some((u, _)) = wheel {
+                self.last_increment = u;
+            }
+            return Ok(out);
         };
-        self.iterations += m.iterations;
-        out.inliers = m.inliers;
-        out.iterations = m.iterations;
-        out.conditioning = m.conditioning;
-        // The match as an increment from the previous scan: u = T_kp⁻¹ ⊕ T_kc, linear in u.
-        let j2 = t_kp.j_compose_wrt_second();
-        let u_s = t_kp.between(&m.pose);
-        let info_s = j2.transpose() * m.information * j2;
-        let cov_s = invert_information(&info_s);
-        out.scan_only = Some((u_s, cov_s));
         let degenerate = m.degenerate.is_some();
         let (increment, status) = match wheel {
-            Some((u_w, q)) => {
-                let e =
-                    Vector3::new(u_s.x - u_w.x, u_s.y - u_w.y, wrap_angle(u_s.theta - u_w.theta));
-                let d2 = (cov_s + q)
-                    .try_inverse()
-                    .map_or(f64::INFINITY, |s| (e.transpose() * s * e)[(0, 0)]);
-                if d2 > self.gate {
-                    self.stats.rejected += 1;
-                    out.status = StepStatus::Rejected;
-                    out.increment = Some((u_w, q));
-                    self.restart(points);
-                    out.keyframe = true;
-                    self.last_increment = u_w;
-                    return Ok(out);
-                }
+            Some((u_w, q)) if with_wheels => {
                 if !degenerate && let Some(raw) = raw_wheel {
                     self.calibrator.observe(&raw, &u_s, &cov_s);
                 }
-                let q_inv = invert_information(&q);
-                let lambda = info_s + q_inv;
+                let e =
+                    Vector3::new(u_s.x - u_w.x, u_s.y - u_w.y, wrap_angle(u_s.theta - u_w.theta));
+                let lambda = info_s + invert_information(&q);
                 let cov_f = invert_information(&lambda);
                 let du = cov_f * info_s * e;
                 let u_f = Pose2::new(u_w.x + du.x, u_w.y + du.y, wrap_angle(u_w.theta + du.z));
@@ -393,10 +487,17 @@ impl ScanOdometry {
                     _ => ((u_f, cov_f), StepStatus::Fused),
                 }
             }
-            None => (
-                (u_s, cov_s),
-                if degenerate { StepStatus::Degenerate } else { StepStatus::Matched },
-            ),
+            // No wheels, or wheels that disagree with a match that continues the motion:
+            // the match alone.
+            _ => {
+                if wheel.is_some() {
+                    self.stats.wheel_outliers += 1;
+                }
+                (
+                    (u_s, cov_s),
+                    if degenerate { StepStatus::Degenerate } else { StepStatus::Matched },
+                )
+            }
         };
         if degenerate {
             self.stats.degenerate += 1;
@@ -482,8 +583,11 @@ mod tests {
         assert_eq!(step.status, StepStatus::Failed);
         assert!(matches!(step.failure, Some(MatchFailure::TooFewPoints { have: 0, .. })));
         assert_eq!(step.increment, wheel(odo));
-        // The wheels say 0.1 m; the scans say 0.5 m: far outside the gate.
-        let mut fe = fixed(IncrementSource::ScanMatched);
+        // The wheels say 0.1 m; the scans say 0.5 m: far outside the gate (and the match is
+        // not trusted whatever its overlap).
+        let mut config = FrontEndConfig { trusted_overlap: 1.0, ..FrontEndConfig::default() };
+        config.calibration.noise = false;
+        let mut fe = ScanOdometry::new(IncrementSource::ScanMatched, config, noise()).expect("ok");
         fe.step(&room_scan(&Pose2::IDENTITY, 4.0, 3.0), None).expect("ok");
         let step = fe.step(&room_scan(&Pose2::new(0.5, 0.0, 0.0), 4.0, 3.0), wheel(odo));
         let step = step.expect("ok");

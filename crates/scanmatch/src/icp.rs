@@ -40,7 +40,7 @@ use crate::{Reference, ScanMatchError, ScanPoints};
 
 /// Parameters of one match.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct IcpConfig {
     /// Iterations before giving up.
     pub max_iterations: usize,
@@ -120,7 +120,7 @@ impl Default for IcpConfig {
             degeneracy_length: 1.0,
             degenerate_std: 0.05,
             degenerate_ratio: 1e-3,
-            covariance_scale: 1.25,
+            covariance_scale: 1.35,
         }
     }
 }
@@ -473,6 +473,37 @@ pub fn match_scan(
         degenerate: (weakest_std > config.degenerate_std || conditioning < config.degenerate_ratio)
             .then_some(direction),
     })
+}
+
+/// The best rotation of `current` about its own origin, from `guess` (`reference_from_current`)
+/// within `± span` in steps of 0.01 rad: the one with most (every fourth) current points
+/// within 0.1 m of a reference point. A guess for [`match_scan`] where the motion's rotation is
+/// far from the guess's (ICP converges only within a few hundredths of a radian at 5 m).
+#[must_use]
+pub fn rotation_search(
+    reference: &Reference,
+    current: &ScanPoints,
+    guess: &Pose2,
+    span: f64,
+) -> Pose2 {
+    let steps = (span / 0.01).round() as i32;
+    let mut best = (0usize, i32::MAX, *guess);
+    for k in -steps..=steps {
+        let pose = guess.compose(&Pose2::new(0.0, 0.0, f64::from(k) * 0.01));
+        let near = current
+            .points
+            .iter()
+            .step_by(4)
+            .filter(|p| {
+                reference.nearest(&pose.transform_point(p)).is_some_and(|(_, d2)| d2 < 0.01)
+            })
+            .count();
+        // Most points near; ties to the smallest change.
+        if near > best.0 || (near == best.0 && k.abs() < best.1) {
+            best = (near, k.abs(), pose);
+        }
+    }
+    best.2
 }
 
 /// The standard deviation along the weakest direction of `information`, rotation scaled by

@@ -26,6 +26,7 @@ pub use frontend::{
     FrontEndConfig, FrontEndStats, FrontEndStep, IncrementSource, ScanOdometry, StepStatus,
 };
 pub use icp::{
-    CovarianceModel, IcpConfig, MatchFailure, MatchResult, invert_information, match_scan, weakest,
+    CovarianceModel, IcpConfig, MatchFailure, MatchResult, invert_information, match_scan,
+    rotation_search, weakest,
 };
 pub use points::{PointsConfig, Reference, ScanPoints};

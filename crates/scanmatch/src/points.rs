@@ -20,7 +20,7 @@ use crate::error::check;
 
 /// How points and normals are taken from a scan.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct PointsConfig {
     /// Neighbours on each side in angular order used for a normal.
     pub neighbours: usize,

@@ -219,7 +219,11 @@ impl Cell {
         registry: &Registry,
     ) -> Result<(String, String)> {
         let args = self.run_args(options);
-        let preset = if self.spec.simulated() { RunConfig::simulator() } else { RunConfig::real() };
+        let preset = match &self.spec {
+            s if s.simulated() => RunConfig::simulator(),
+            SourceSpec::Belgioioso => RunConfig::real_wheels(),
+            _ => RunConfig::real(),
+        };
         let config = base_config(&args, preset, registry)?.to_toml()?;
         let world = match &self.spec {
             SourceSpec::WorldFile { path } => std::fs::read(path)

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use clap::builder::PossibleValuesParser;
 use clap::{ArgGroup, Args, ValueEnum};
 use segslam_association::AssociatorConfig;
+use segslam_pipeline::IncrementSource;
 use segslam_sim::worlds;
 
 /// Which odometry of a CARMEN log to use.
@@ -64,6 +65,10 @@ pub(crate) struct RunArgs {
     /// Which odometry of a CARMEN log to use (overrides the configuration's).
     #[arg(long, value_enum)]
     pub(crate) odometry: Option<OdometryArg>,
+    /// Where the estimator's increments come from (overrides the configuration's): the
+    /// wheels, scan matching, or both fused (`docs/scan-matching.md`).
+    #[arg(long, value_parser = PossibleValuesParser::new(IncrementSource::NAMES))]
+    pub(crate) increments: Option<String>,
     /// A relations file (Kümmerle et al. 2009) to evaluate against (datasets bring theirs).
     #[arg(long, value_name = "FILE")]
     pub(crate) relations: Option<PathBuf>,
@@ -115,6 +120,7 @@ impl RunArgs {
             seed: None,
             max_scans: None,
             odometry: None,
+            increments: None,
             relations: None,
             reference: None,
             beams: 361,

@@ -16,7 +16,9 @@ use segslam_io::relations::read_relations;
 use segslam_io::simlog::SimulatedLogPaths;
 use segslam_io::synth::{SyntheticOdometry, SyntheticOdometryConfig};
 use segslam_io::tum::read_tum;
-use segslam_pipeline::{CarmenOdometry, ReferenceKind, Registry, RunConfig, Source};
+use segslam_pipeline::{
+    CarmenOdometry, IncrementSource, ReferenceKind, Registry, RunConfig, Source,
+};
 use segslam_sim::{LaserConfig, LogConfig, RouteCheck, World, simulate_log, worlds};
 
 use super::args::{OdometryArg, RunArgs};
@@ -88,6 +90,10 @@ pub(crate) fn base_config(
             OdometryArg::OdomLines => CarmenOdometry::OdomLines,
             OdometryArg::Embedded => CarmenOdometry::Embedded,
         };
+    }
+    if let Some(name) = &args.increments {
+        config.odometry.increments = IncrementSource::from_name(name)
+            .with_context(|| format!("unknown increments {name:?}"))?;
     }
     config.validate_with(registry)?;
     Ok(config)
@@ -185,7 +191,8 @@ fn dataset(args: &RunArgs, name: &str, registry: &Registry) -> Result<Prepared> 
             DATASETS.iter().map(|d| d.name).collect::<Vec<_>>().join(", ")
         )
     })?;
-    let config = base_config(args, RunConfig::real(), registry)?;
+    let preset = if name == "belgioioso" { RunConfig::real_wheels() } else { RunConfig::real() };
+    let config = base_config(args, preset, registry)?;
     if name == "belgioioso" {
         let seed = args.seed.unwrap_or(0);
         let synth_config = SyntheticOdometryConfig { seed, ..SyntheticOdometryConfig::default() };
