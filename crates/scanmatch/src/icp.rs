@@ -632,7 +632,7 @@ mod monte_carlo {
     /// Two noisy scans (1 cm range noise) of a room, matched 200 times: the errors against
     /// the truth are no larger than the matcher claims (mean NEES below the 99 % band's top)
     /// and not much smaller: a bare room has none of the clutter, short walls and doors that
-    /// `covariance_scale` covers, so its mean NEES is about 2.5, below the band's bottom
+    /// `covariance_scale` covers, so its mean NEES is 2.32, below the band's bottom
     /// (2.57); the test allows down to 2.0.
     #[test]
     fn room_matches_are_consistent_over_monte_carlo_runs() {
@@ -658,6 +658,7 @@ mod monte_carlo {
             sum += (e.transpose() * m.information * e)[(0, 0)];
         }
         let mean = sum / runs as f64;
+        println!("room Monte Carlo: mean NEES {mean:.2} over {runs} matches");
         let dof = 3.0 * runs as f64;
         let lo = chi2_quantile(dof, 0.005).expect("quantile") / runs as f64;
         let hi = chi2_quantile(dof, 0.995).expect("quantile") / runs as f64;
