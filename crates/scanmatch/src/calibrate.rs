@@ -320,13 +320,7 @@ mod tests {
     use rand_distr::{Distribution, Normal};
 
     fn preset() -> OdometryNoise {
-        OdometryNoise {
-            distance_fraction: 0.1,
-            lateral_fraction: 0.05,
-            heading_per_meter: 0.05,
-            heading_fraction: 0.05,
-            floor: [1e-8; 3],
-        }
+        crate::test_scans::wheel_noise()
     }
 
     /// Wheels with a 3 % travel error, a 5 % rotation error, a drift of 0.01 rad/m and noise

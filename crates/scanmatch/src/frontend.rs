@@ -527,13 +527,7 @@ mod tests {
     use crate::test_scans::room_scan;
 
     fn noise() -> OdometryNoise {
-        OdometryNoise {
-            distance_fraction: 0.1,
-            lateral_fraction: 0.05,
-            heading_per_meter: 0.05,
-            heading_fraction: 0.05,
-            floor: [1e-8; 3],
-        }
+        crate::test_scans::wheel_noise()
     }
 
     fn fixed(source: IncrementSource) -> ScanOdometry {

@@ -1,6 +1,6 @@
 //! Scans for the unit tests.
 
-use segslam_geometry::{LaserScan, Pose2};
+use segslam_geometry::{LaserScan, OdometryNoise, Pose2};
 
 /// A 361-beam scan of a rectangular room `[-w, w] × [-h, h]` from `pose`, noiseless.
 pub(crate) fn room_scan(pose: &Pose2, w: f64, h: f64) -> LaserScan {
@@ -32,4 +32,16 @@ pub(crate) fn room_scan(pose: &Pose2, w: f64, h: f64) -> LaserScan {
         })
         .collect();
     LaserScan::uniform(0.0, a0, inc, ranges, 0.05, 30.0, Pose2::IDENTITY).expect("valid")
+}
+
+/// The wheels' noise of the tests: the simulator's calibrated robot
+/// (`segslam_sim::OdometryConfig::calibrated`).
+pub(crate) fn wheel_noise() -> OdometryNoise {
+    OdometryNoise {
+        distance_fraction: 0.1,
+        lateral_fraction: 0.05,
+        heading_per_meter: 0.05,
+        heading_fraction: 0.05,
+        floor: [1e-8; 3],
+    }
 }
