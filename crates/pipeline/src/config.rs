@@ -57,6 +57,15 @@ impl ExtractionSettings {
     }
 }
 
+/// A front-end configuration error as the run configuration's.
+pub(crate) fn front_end_error(e: segslam_scanmatch::ScanMatchError) -> PipelineError {
+    PipelineError::Config {
+        what: "odometry.front_end",
+        value: e.to_string(),
+        why: "see the scan matcher's ranges",
+    }
+}
+
 /// How odometry is read and how uncertain it is.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -323,11 +332,7 @@ impl RunConfig {
                 });
             }
         }
-        self.odometry.front_end.validate().map_err(|e| PipelineError::Config {
-            what: "odometry.front_end",
-            value: e.to_string(),
-            why: "see the scan matcher's ranges",
-        })?;
+        self.odometry.front_end.validate().map_err(front_end_error)?;
         self.association.build()?;
         Ok(registry.validate(&self.estimator)?)
     }

@@ -281,13 +281,7 @@ mod tests {
     }
 
     fn noise() -> OdometryNoise {
-        OdometryNoise {
-            distance_fraction: 0.1,
-            lateral_fraction: 0.05,
-            heading_per_meter: 0.05,
-            heading_fraction: 0.05,
-            floor: [1e-8; 3],
-        }
+        segslam_sim::OdometryConfig::calibrated().noise
     }
 
     #[test]

@@ -396,13 +396,10 @@ impl Slam {
         let odometry = &config.odometry;
         let front_end = match odometry.increments {
             IncrementSource::Wheel => None,
-            source => Some(ScanOdometry::new(source, odometry.front_end, odometry.noise).map_err(
-                |e| PipelineError::Config {
-                    what: "odometry.front_end",
-                    value: e.to_string(),
-                    why: "see the scan matcher's ranges",
-                },
-            )?),
+            source => Some(
+                ScanOdometry::new(source, odometry.front_end, odometry.noise)
+                    .map_err(crate::config::front_end_error)?,
+            ),
         };
         Ok(Self {
             config,

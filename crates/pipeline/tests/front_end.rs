@@ -5,8 +5,7 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::Vector3;
-use segslam_geometry::{chi2_quantile, wrap_angle};
+use segslam_geometry::{GaussianSpace, chi2_quantile};
 use segslam_pipeline::{
     FrontEndConfig, IncrementSource, OdometryIntegrator, RunConfig, RunOptions, RunSummary,
     ScanStep, Slam, Source, SourceEvent, StepStatus,
@@ -48,7 +47,7 @@ fn fused_nees(world: &str, seed: u64) -> (f64, usize, usize, f64, usize) {
             && matches!(out.status, StepStatus::Fused | StepStatus::Degenerate)
         {
             let t = segslam_geometry::Pose2::between(&before, &truth);
-            let e = Vector3::new(u.x - t.x, u.y - t.y, wrap_angle(u.theta - t.theta));
+            let e = u.residual(&t);
             let inv = cov.try_inverse().expect("invertible");
             let nees = (e.transpose() * inv * e)[(0, 0)];
             if out.status == StepStatus::Degenerate {

@@ -24,7 +24,7 @@
 //! ones end up with their own noise from the same preset.
 
 use nalgebra::{Matrix2, Matrix3, Vector2};
-use segslam_geometry::{OdometryNoise, Pose2, wrap_angle};
+use segslam_geometry::{GaussianSpace, OdometryNoise, Pose2};
 use serde::{Deserialize, Serialize};
 
 use crate::ScanMatchError;
@@ -230,8 +230,8 @@ impl OdometryCalibrator {
         // Noise sums, on the residual after the systematic correction.
         let pred = self.correct(wheel);
         let pred_cov = self.covariance(&pred);
-        let e = Vector2::new(scan.x - pred.x, scan.y - pred.y);
-        let e_th = wrap_angle(scan.theta - pred.theta);
+        let r = scan.residual(&pred);
+        let (e, e_th) = (Vector2::new(r.x, r.y), r.z);
         let (e_long, e_lat) = (dir.dot(&e), perp.dot(&e));
         let s_xy_cov = scan_cov.fixed_view::<2, 2>(0, 0).into_owned();
         let p_xy_cov = pred_cov.fixed_view::<2, 2>(0, 0).into_owned();

@@ -42,8 +42,8 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{Matrix3, Vector3};
-use segslam_geometry::{LaserScan, OdometryNoise, Pose2, chi2_quantile, wrap_angle};
+use nalgebra::Matrix3;
+use segslam_geometry::{GaussianSpace, LaserScan, OdometryNoise, Pose2, chi2_quantile};
 use serde::{Deserialize, Serialize};
 
 use crate::ScanMatchError;
@@ -383,73 +383,77 @@ impl ScanOdometry {
         }
         let mut failure = None;
         let mut accepted = None;
+        let mut searched = self.config.rotation_search <= 0.0;
         let mut k = 0;
         while k < guesses.len() {
             let guess_u = guesses[k];
             k += 1;
-            if k == guesses.len() && k <= 3 && self.config.rotation_search > 0.0 {
-                // The last guess: should it fail too, search the rotation around the first
-                // (fast turns on poor wheels leave the guesses outside ICP's basin).
+            let matched = match_scan(reference, &points, &t_kp.compose(&guess_u), &self.config.icp);
+            let m = match matched {
+                Ok(m) => Some(m),
+                Err(f) => {
+                    failure.get_or_insert(f);
+                    None
+                }
+            };
+            if let Some(m) = m {
+                // The covariance from the newest keyframe alone: the older keyframes of a local
+                // map sit where the chain of matches put them, an error the covariance of a match
+                // against them leaves out. They make the match more precise and robust (its pose
+                // is kept); the match on the newest keyframe alone, less precise, gives the
+                // covariance, on the safe side.
+                let m = match &self.newest {
+                    Some(newest) => match match_scan(newest, &points, &m.pose, &self.config.icp) {
+                        Ok(alone) => MatchResult {
+                            information: alone.information,
+                            cov: alone.cov,
+                            weakest_std: alone.weakest_std,
+                            conditioning: alone.conditioning,
+                            degenerate: alone.degenerate,
+                            ..m
+                        },
+                        Err(_) => m,
+                    },
+                    None => m,
+                };
+                self.iterations += m.iterations;
+                // The match as an increment from the previous scan: u = T_kp⁻¹ ⊕ T_kc, linear
+                // in u.
+                let j2 = t_kp.j_compose_wrt_second();
+                let u_s = t_kp.between(&m.pose);
+                let info_s = j2.transpose() * m.information * j2;
+                let cov_s = invert_information(&info_s);
+                out.scan_only = Some((u_s, cov_s));
+                out.inliers = m.inliers;
+                out.iterations = m.iterations;
+                out.conditioning = m.conditioning;
+                // The gate: compatible with the wheels, or (wheels that jumped) with the previous
+                // increment.
+                let compatible = |u: &Pose2, q: &Matrix3<f64>| {
+                    let e = u_s.residual(u);
+                    (cov_s + q * self.config.gate_inflation)
+                        .try_inverse()
+                        .is_some_and(|s| (e.transpose() * s * e)[(0, 0)] <= self.gate)
+                };
+                let with_wheels = wheel.is_none_or(|(u, q)| compatible(&u, &q));
+                let last = self.last_increment;
+                let smooth = compatible(&last, &self.calibrator.covariance(&last));
+                // A match this good is not a wrong one: the wheels and the previous motion are
+                // both off (a wheel jump as a turn begins).
+                let trusted = m.overlap > self.config.trusted_overlap && m.degenerate.is_none();
+                if with_wheels || smooth || trusted {
+                    accepted = Some((m, u_s, info_s, cov_s, with_wheels));
+                    break;
+                }
+            }
+            if k == guesses.len() && !searched {
+                // Every guess failed: search the rotation around the first (fast turns on
+                // poor wheels leave the guesses outside ICP's basin).
+                searched = true;
                 let first = t_kp.compose(&guesses[0]);
                 let found =
                     rotation_search(reference, &points, &first, self.config.rotation_search);
                 guesses.push(t_kp.between(&found));
-            }
-            let m = match match_scan(reference, &points, &t_kp.compose(&guess_u), &self.config.icp)
-            {
-                Ok(m) => m,
-                Err(f) => {
-                    failure.get_or_insert(f);
-                    continue;
-                }
-            };
-            // The covariance from the newest keyframe alone: the older keyframes of a local
-            // map sit where the chain of matches put them, an error the covariance of a match
-            // against them leaves out. They make the match more precise and robust (its pose
-            // is kept); the match on the newest keyframe alone, less precise, gives the
-            // covariance, on the safe side.
-            let m = match &self.newest {
-                Some(newest) => match match_scan(newest, &points, &m.pose, &self.config.icp) {
-                    Ok(alone) => MatchResult {
-                        information: alone.information,
-                        cov: alone.cov,
-                        weakest_std: alone.weakest_std,
-                        conditioning: alone.conditioning,
-                        degenerate: alone.degenerate,
-                        ..m
-                    },
-                    Err(_) => m,
-                },
-                None => m,
-            };
-            self.iterations += m.iterations;
-            // The match as an increment from the previous scan: u = T_kp⁻¹ ⊕ T_kc, linear
-            // in u.
-            let j2 = t_kp.j_compose_wrt_second();
-            let u_s = t_kp.between(&m.pose);
-            let info_s = j2.transpose() * m.information * j2;
-            let cov_s = invert_information(&info_s);
-            out.scan_only = Some((u_s, cov_s));
-            out.inliers = m.inliers;
-            out.iterations = m.iterations;
-            out.conditioning = m.conditioning;
-            // The gate: compatible with the wheels, or (wheels that jumped) with the previous
-            // increment.
-            let compatible = |u: &Pose2, q: &Matrix3<f64>| {
-                let e = Vector3::new(u_s.x - u.x, u_s.y - u.y, wrap_angle(u_s.theta - u.theta));
-                (cov_s + q * self.config.gate_inflation)
-                    .try_inverse()
-                    .is_some_and(|s| (e.transpose() * s * e)[(0, 0)] <= self.gate)
-            };
-            let with_wheels = wheel.is_none_or(|(u, q)| compatible(&u, &q));
-            let last = self.last_increment;
-            let smooth = compatible(&last, &self.calibrator.covariance(&last));
-            // A match this good is not a wrong one: the wheels and the previous motion are
-            // both off (a wheel jump as a turn begins).
-            let trusted = m.overlap > self.config.trusted_overlap && m.degenerate.is_none();
-            if with_wheels || smooth || trusted {
-                accepted = Some((m, u_s, info_s, cov_s, with_wheels));
-                break;
             }
         }
         let Some((m, u_s, info_s, cov_s, with_wheels)) = accepted else {
@@ -475,12 +479,11 @@ impl ScanOdometry {
                 if !degenerate && let Some(raw) = raw_wheel {
                     self.calibrator.observe(&raw, &u_s, &cov_s);
                 }
-                let e =
-                    Vector3::new(u_s.x - u_w.x, u_s.y - u_w.y, wrap_angle(u_s.theta - u_w.theta));
+                let e = u_s.residual(&u_w);
                 let lambda = info_s + invert_information(&q);
                 let cov_f = invert_information(&lambda);
                 let du = cov_f * info_s * e;
-                let u_f = Pose2::new(u_w.x + du.x, u_w.y + du.y, wrap_angle(u_w.theta + du.z));
+                let u_f = Pose2::from_vector(&(u_w.to_vector() + du));
                 match (self.source, degenerate) {
                     (_, true) => ((u_f, cov_f), StepStatus::Degenerate),
                     (IncrementSource::ScanMatched, false) => ((u_s, cov_s), StepStatus::Matched),

@@ -32,7 +32,7 @@
 //! constrains nothing along it), with that direction.
 
 use nalgebra::{Matrix3, SymmetricEigen, Vector2, Vector3};
-use segslam_geometry::{Pose2, wrap_angle};
+use segslam_geometry::Pose2;
 use serde::{Deserialize, Serialize};
 
 use crate::error::check;
@@ -383,7 +383,7 @@ pub fn match_scan(
         let cycle = iterations > 3 && (delta + previous).norm() < 0.1 * delta.norm();
         let delta = if cycle { -0.5 * previous } else { delta };
         previous = delta;
-        pose = Pose2::new(pose.x + delta.x, pose.y + delta.y, wrap_angle(pose.theta + delta.z));
+        pose = Pose2::from_vector(&(pose.to_vector() + delta));
         if cycle {
             converged = true;
             break;

@@ -34,14 +34,7 @@ pub(crate) fn room_scan(pose: &Pose2, w: f64, h: f64) -> LaserScan {
     LaserScan::uniform(0.0, a0, inc, ranges, 0.05, 30.0, Pose2::IDENTITY).expect("valid")
 }
 
-/// The wheels' noise of the tests: the simulator's calibrated robot
-/// (`segslam_sim::OdometryConfig::calibrated`).
+/// The wheels' noise of the tests: the simulator's calibrated robot.
 pub(crate) fn wheel_noise() -> OdometryNoise {
-    OdometryNoise {
-        distance_fraction: 0.1,
-        lateral_fraction: 0.05,
-        heading_per_meter: 0.05,
-        heading_fraction: 0.05,
-        floor: [1e-8; 3],
-    }
+    segslam_sim::OdometryConfig::calibrated().noise
 }

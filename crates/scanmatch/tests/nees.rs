@@ -2,8 +2,8 @@
 //! the scan-only increments lies inside its χ² band, in the corridor world too, and the
 //! corridor's degenerate stretches are detected.
 
-use nalgebra::{Matrix3, Vector3};
-use segslam_geometry::{chi2_quantile, wrap_angle};
+use nalgebra::Matrix3;
+use segslam_geometry::{GaussianSpace, chi2_quantile};
 use segslam_scanmatch::{FrontEndConfig, IncrementSource, ScanOdometry, StepStatus};
 use segslam_sim::{LogConfig, SimulatedLog, simulate_log, worlds};
 
@@ -46,7 +46,7 @@ fn run(log: &SimulatedLog, source: IncrementSource) -> Measured {
         }
         let Some((u, cov)) = step.scan_only else { continue };
         let truth = log.scans[k - 1].world_from_robot.between(&s.world_from_robot);
-        let e = Vector3::new(u.x - truth.x, u.y - truth.y, wrap_angle(u.theta - truth.theta));
+        let e = u.residual(&truth);
         let inv: Matrix3<f64> = cov.try_inverse().expect("invertible");
         out.nees.push((e.transpose() * inv * e)[(0, 0)]);
     }
