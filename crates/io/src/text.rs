@@ -242,6 +242,30 @@ impl<'a> Fields<'a> {
         }
     }
 
+    /// A range reading: any number, NaN and infinities included (what laser drivers write for
+    /// "no return", REP 117: an invalid beam, not a malformed line), with the field name
+    /// built only on error.
+    pub(crate) fn range_indexed(&mut self, prefix: &str, index: usize) -> Result<f64, IoError> {
+        match self.tokens.get(self.pos) {
+            Some(t) => match t.parse::<f64>() {
+                Ok(v) => {
+                    self.pos += 1;
+                    Ok(v)
+                }
+                Err(_) => Err(self.error(
+                    &format!("{prefix}{index}"),
+                    "a number (NaN and infinities mean no return)",
+                    quote(t),
+                )),
+            },
+            None => Err(self.error(
+                &format!("{prefix}{index}"),
+                "a number (NaN and infinities mean no return)",
+                END_OF_LINE.into(),
+            )),
+        }
+    }
+
     /// An integer.
     pub(crate) fn i64(&mut self, field: &str) -> Result<i64, IoError> {
         let t = self.token(field, "an integer")?;

@@ -16,7 +16,7 @@ use flate2::Compression;
 use flate2::write::GzEncoder;
 use proptest::prelude::*;
 use segslam_io::IoError;
-use segslam_io::carmen::{CarmenConfig, CarmenLog, CarmenReader, CarmenRecord};
+use segslam_io::carmen::{CarmenConfig, CarmenLog, CarmenReader, CarmenRecord, RecordOrder};
 use segslam_io::datasets::data_root;
 
 const ODOM: &str = "ODOM 1.5 -2.25 0.3 0.1 0.0 0 976052857.337284 nohost 976052857.337284";
@@ -116,15 +116,102 @@ fn non_numeric_tokens_and_nan() {
     let e = error_of("ODOM 1.5 -2.25 abc 0.1 0.0 0 1.0 nohost 1.0\n");
     assert_eq!(parse_error(&e), (1, "ODOM", "theta", "a finite number"));
     assert!(e.to_string().contains("\"abc\""), "{e}");
-    let e = error_of("FLASER 3 1.0 NaN 2.0 0 0 0 0 0 0 1.0 host 1.0\n");
+    // A range that is not a number at all is malformed; NaN and infinities are not (below).
+    let e = error_of("FLASER 3 1.0 abc 2.0 0 0 0 0 0 0 1.0 host 1.0\n");
     assert_eq!(parse_error(&e).2, "r_2");
+    assert!(parse_error(&e).3.contains("NaN and infinities mean no return"), "{e}");
+    let e = error_of("FLASER 3 1.0 NaN 2.0 0 0 0 nan 0 0 1.0 host 1.0\n");
+    assert_eq!(parse_error(&e).2, "odom_x");
     assert!(parse_error(&e).3.contains("not NaN"));
-    let e = error_of("FLASER 3 1.0 2.0 inf 0 0 0 0 0 0 1.0 host 1.0\n");
-    assert_eq!(parse_error(&e).2, "r_3");
     let e = error_of("ODOM 1 2 3 4 5 6 nan host 1\n");
     assert_eq!(parse_error(&e).2, "ipc_timestamp");
     let e = error_of(&format!("{ODOM} extra\n"));
     assert_eq!(parse_error(&e).2, "token 11");
+}
+
+#[test]
+fn nan_and_infinite_ranges_are_invalid_beams_counted_not_errors() {
+    // What laser drivers write for "no return" (REP 117), in every spelling Rust reads.
+    let text = format!(
+        "FLASER 4 1.0 NaN nan 2.0 0 0 0 0 0 0 1.0 host 1.0\n\
+         FLASER 4 inf -inf +inf infinity 0 0 0 0 0 0 2.0 host 2.0\n{ROBOTLASER}\n"
+    )
+    .replace(" 14.12 7.16 81.91 ", " 14.12 -nan 81.91 ");
+    let reader = CarmenReader::from_reader(
+        std::io::Cursor::new(text.into_bytes()),
+        "nan.clf",
+        CarmenConfig::default(),
+    )
+    .unwrap();
+    let log = CarmenLog::from_carmen_reader(reader).unwrap();
+    assert_eq!(log.num_scans(), 3);
+    assert_eq!(log.stats.non_finite_ranges, 2 + 4 + 1);
+    let scans: Vec<_> = log.scans().collect();
+    assert!(scans[0].scan.ranges[1].is_nan() && scans[0].scan.ranges[2].is_nan());
+    assert_eq!(scans[1].scan.ranges[1], f64::NEG_INFINITY);
+    for s in &scans {
+        for r in &s.scan.ranges {
+            assert_eq!(s.scan.is_valid_range(*r), r.is_finite() && *r < s.scan.range_max);
+        }
+    }
+    // A line that fails after its ranges does not count them.
+    let bad = "FLASER 2 nan 1.0 0 0 0 0 0 0 1.0 host\n";
+    let mut reader =
+        CarmenReader::from_reader(bad.as_bytes(), "b.clf", CarmenConfig::default()).unwrap();
+    assert!(reader.next_record().is_err());
+    assert_eq!(reader.stats().non_finite_ranges, 0);
+}
+
+#[test]
+fn a_partial_load_keeps_the_records_before_a_cut_or_a_bad_line() {
+    let mut text = String::new();
+    for _ in 0..400 {
+        text.push_str(ODOM);
+        text.push('\n');
+        text.push_str(FLASER);
+        text.push('\n');
+    }
+    let file_order = CarmenConfig { order: RecordOrder::File, ..CarmenConfig::default() };
+    let load = |bytes: Vec<u8>, strict: bool| {
+        let r = CarmenReader::from_reader(std::io::Cursor::new(bytes), "p.clf", file_order.clone())
+            .unwrap();
+        if strict {
+            CarmenLog::from_carmen_reader(r)
+        } else {
+            CarmenLog::from_carmen_reader_partial(r)
+        }
+    };
+    // Whole: nothing truncated.
+    let whole = load(text.clone().into_bytes(), false).unwrap();
+    assert!(whole.truncated.is_none());
+    assert_eq!(whole.records.len(), 800);
+    // A gzip cut in half (a robot that lost power): the strict load fails, the partial one
+    // keeps every record before the cut and says where.
+    let gz = gzip(text.as_bytes());
+    let cut = gz[..gz.len() / 2].to_vec();
+    assert!(matches!(load(cut.clone(), true), Err(IoError::Read { .. })));
+    let part = load(cut, false).unwrap();
+    let t = part.truncated.clone().expect("truncated");
+    assert!(part.records.len() > 100 && part.records.len() < 800, "{}", part.records.len());
+    assert_eq!(t.line, part.records.len() as u64 + 1, "{t}");
+    assert!(t.error.contains("p.clf") && t.error.contains("reading failed"), "{t}");
+    // In file order (the records of this log share timestamps) they are the first ones.
+    assert!(part.records[..] == whole.records[..part.records.len()]);
+    // A plain log cut in the middle of a line: the partial last line is the bad record.
+    let cut_text = &text[..text.len() - 30];
+    let part = load(cut_text.as_bytes().to_vec(), false).unwrap();
+    assert_eq!(part.records.len(), 799);
+    assert_eq!(part.truncated.as_ref().unwrap().line, 800);
+    // A bad line in the middle: the records before it are kept.
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines[300] = "FLASER 4 1.0 2.0";
+    let part = load(lines.join("\n").into_bytes(), false).unwrap();
+    assert_eq!(part.records.len(), 300);
+    let t = part.truncated.unwrap();
+    assert_eq!(t.line, 301);
+    assert!(t.error.contains("p.clf:301"), "{t}");
+    // An error before the first record leaves nothing to keep: still an error.
+    assert!(load(b"FLASER x\n".to_vec(), false).is_err());
 }
 
 #[test]

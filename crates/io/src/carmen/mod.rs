@@ -45,6 +45,11 @@
 //! measured on each log). [`LaserScan::is_valid_range`](segslam_geometry::LaserScan) then
 //! rejects them. `range_min` is [`CarmenConfig::range_min`].
 //!
+//! A range written as `nan`, `inf`, `-inf` (any spelling Rust's `f64` parser reads) is what
+//! laser drivers write for "no return" (REP 117): it is kept as it is, an invalid beam for
+//! the extraction, and counted in [`LogStats::non_finite_ranges`]; it is not a malformed line.
+//! Every other field must be finite.
+//!
 //! # Errors
 //!
 //! Every error names the file, the line, the field and what was expected; nothing panics on
@@ -52,11 +57,15 @@
 //! against the tokens actually on the line. Lines are bounded by
 //! [`CarmenConfig::max_line_bytes`]. Windows line endings (`\r\n`) are accepted; a bare
 //! carriage return, a NUL or any other control byte is an error (a binary file).
+//!
+//! [`CarmenLog::load`] fails on the first error; [`CarmenLog::load_partial`] keeps every
+//! record before it (a log cut short when the robot lost power, a gzip stream cut mid-way)
+//! and says where and why in [`CarmenLog::truncated`].
 
 mod reader;
 mod writer;
 
-pub use reader::{CarmenLog, CarmenReader, LogStats};
+pub use reader::{CarmenLog, CarmenReader, LogStats, Truncation};
 pub use writer::{CarmenWriter, CarmenWriterConfig};
 
 use segslam_geometry::{LaserScan, Odometry, OdometryReading, Pose2};

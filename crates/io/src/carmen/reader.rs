@@ -41,6 +41,10 @@ pub struct LogStats {
     pub first_error: Option<String>,
     /// Records whose timestamp is smaller than the previous record's (file order).
     pub backwards_timestamps: u64,
+    /// Range readings that are NaN or infinite (a driver's "no return", REP 117): kept in the
+    /// scans as they are, invalid beams for the extraction.
+    #[serde(default)]
+    pub non_finite_ranges: u64,
 }
 
 impl LogStats {
@@ -259,9 +263,9 @@ pub(crate) fn parse_line(
     f.skip();
     match keyword {
         "ODOM" => parse_odom(&mut f, number).map(|o| Some(CarmenRecord::Odometry(o))),
-        "FLASER" => parse_flaser(&mut f, number, LaserKind::Front, config).map(Some),
-        "RLASER" => parse_flaser(&mut f, number, LaserKind::Rear, config).map(Some),
-        "ROBOTLASER1" => parse_robotlaser(&mut f, number, config).map(Some),
+        "FLASER" => parse_flaser(&mut f, number, LaserKind::Front, config, stats).map(Some),
+        "RLASER" => parse_flaser(&mut f, number, LaserKind::Rear, config, stats).map(Some),
+        "ROBOTLASER1" => parse_robotlaser(&mut f, number, config, stats).map(Some),
         other => {
             stats.count_unknown(other);
             Ok(None)
@@ -285,13 +289,17 @@ fn parse_odom(f: &mut Fields<'_>, line: u64) -> Result<OdometryRecord, IoError> 
     Ok(OdometryRecord { timestamp, pose, tv, rv, accel, host, logger_timestamp, line })
 }
 
-fn ranges(f: &mut Fields<'_>, n: usize) -> Result<Vec<f64>, IoError> {
+/// The `n` ranges of a laser line and how many of them are NaN or infinite.
+fn ranges(f: &mut Fields<'_>, n: usize) -> Result<(Vec<f64>, u64), IoError> {
     // `n` was checked against the tokens on the line by `Fields::count`.
     let mut r = Vec::with_capacity(n);
+    let mut non_finite = 0;
     for i in 1..=n {
-        r.push(f.f64_indexed("r_", i)?);
+        let v = f.range_indexed("r_", i)?;
+        non_finite += u64::from(!v.is_finite());
+        r.push(v);
     }
-    Ok(r)
+    Ok((r, non_finite))
 }
 
 #[allow(clippy::too_many_arguments)] // reason: the fields of one scan line
@@ -341,9 +349,10 @@ fn parse_flaser(
     line: u64,
     kind: LaserKind,
     config: &CarmenConfig,
+    stats: &mut LogStats,
 ) -> Result<CarmenRecord, IoError> {
     let n = f.count("num_readings", FLASER_TRAILING)?;
-    let ranges = ranges(f, n)?;
+    let (ranges, non_finite) = ranges(f, n)?;
     let laser_pose = pose(f, "x", "y", "theta")?;
     let odometry_pose = pose(f, "odom_x", "odom_y", "odom_theta")?;
     let timestamp = f.f64("ipc_timestamp")?;
@@ -371,6 +380,7 @@ fn parse_flaser(
         logger_timestamp,
         config,
     )
+    .inspect(|_| stats.non_finite_ranges += non_finite)
 }
 
 /// The fields after the remissions of a ROBOTLASER1 line.
@@ -380,6 +390,7 @@ fn parse_robotlaser(
     f: &mut Fields<'_>,
     line: u64,
     config: &CarmenConfig,
+    stats: &mut LogStats,
 ) -> Result<CarmenRecord, IoError> {
     let _laser_type = f.i64("laser_type")?;
     let start_angle = f.f64("start_angle")?;
@@ -390,7 +401,7 @@ fn parse_robotlaser(
     let _remission_mode = f.i64("remission_mode")?;
     // After the ranges: num_remissions and the 14 fields of the tail, at least.
     let n = f.count("num_readings", ROBOTLASER_TAIL + 1)?;
-    let ranges = ranges(f, n)?;
+    let (ranges, non_finite) = ranges(f, n)?;
     let m = f.count("num_remissions", ROBOTLASER_TAIL)?;
     for i in 1..=m {
         f.f64_indexed("remission_", i)?;
@@ -421,6 +432,7 @@ fn parse_robotlaser(
         logger_timestamp,
         config,
     )
+    .inspect(|_| stats.non_finite_ranges += non_finite)
 }
 
 /// A whole CARMEN log in memory, in the configured [`RecordOrder`] (by default a stable sort
@@ -435,6 +447,25 @@ pub struct CarmenLog {
     pub stats: LogStats,
     /// The configuration it was read with.
     pub config: CarmenConfig,
+    /// Where and why reading stopped before the end of the file (only from
+    /// [`CarmenLog::load_partial`]): the records before it are kept.
+    pub truncated: Option<Truncation>,
+}
+
+/// Where a log was cut: a bad record or a read error (a gzip stream cut short) in the middle
+/// of a file, with every record before it kept.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Truncation {
+    /// The line of the bad record or of the failed read (1-based).
+    pub line: u64,
+    /// The error, printed (it names the file, the line, the field and what was expected).
+    pub error: String,
+}
+
+impl std::fmt::Display for Truncation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "stopped reading at line {}: {}", self.line, self.error)
+    }
 }
 
 impl CarmenLog {
@@ -451,10 +482,43 @@ impl CarmenLog {
     ///
     /// # Errors
     /// As [`CarmenLog::load`].
-    pub fn from_carmen_reader(mut reader: CarmenReader) -> Result<Self, IoError> {
+    pub fn from_carmen_reader(reader: CarmenReader) -> Result<Self, IoError> {
+        Self::read_all(reader, true)
+    }
+
+    /// Reads and sorts a log up to its first bad record or read error (a log cut short when
+    /// a robot lost power, a gzip stream cut mid-way, a corrupt line), keeping every record
+    /// before it and saying where and why in [`CarmenLog::truncated`].
+    ///
+    /// # Errors
+    /// As [`CarmenLog::load`] when the error comes before the first record (nothing to
+    /// keep), and for errors opening the file.
+    pub fn load_partial(path: impl AsRef<Path>, config: CarmenConfig) -> Result<Self, IoError> {
+        Self::from_carmen_reader_partial(CarmenReader::open(path, config)?)
+    }
+
+    /// [`CarmenLog::load_partial`] from a reader.
+    ///
+    /// # Errors
+    /// As [`CarmenLog::load_partial`].
+    pub fn from_carmen_reader_partial(reader: CarmenReader) -> Result<Self, IoError> {
+        Self::read_all(reader, false)
+    }
+
+    fn read_all(mut reader: CarmenReader, strict: bool) -> Result<Self, IoError> {
         let mut records = Vec::new();
-        while let Some(r) = reader.next_record()? {
-            records.push(r);
+        let mut truncated = None;
+        loop {
+            match reader.next_record() {
+                Ok(Some(r)) => records.push(r),
+                Ok(None) => break,
+                Err(e) if strict || records.is_empty() => return Err(e),
+                Err(e) => {
+                    let line = e.line().unwrap_or(reader.lines.line_number());
+                    truncated = Some(Truncation { line, error: e.to_string() });
+                    break;
+                }
+            }
         }
         if records.is_empty() {
             return Err(IoError::NoData {
@@ -477,6 +541,7 @@ impl CarmenLog {
             records,
             stats: reader.stats,
             config: reader.config,
+            truncated,
         })
     }
 
