@@ -27,8 +27,14 @@ pub(crate) fn run(registry: &Registry) -> Result<()> {
         println!("{n}");
     }
     let out = workspace_target("demo");
-    let outputs =
-        Outputs { mcap: true, plots: true, progress: true, map_every: 20, max_scans: None };
+    let outputs = Outputs {
+        mcap: true,
+        plots: true,
+        progress: true,
+        map_every: 20,
+        max_scans: None,
+        interruptible: false,
+    };
     let finished = execute(prepared, outputs, &out)?;
     print_summary(&finished);
     println!(

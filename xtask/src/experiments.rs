@@ -307,7 +307,14 @@ fn one_run(
 ) -> Result<RunRow> {
     let prepared = prepare(args, registry)?;
     let labelled = args.sim.is_some() || args.world.is_some();
-    let outputs = Outputs { mcap: false, plots, progress: false, map_every: 0, max_scans: None };
+    let outputs = Outputs {
+        mcap: false,
+        plots,
+        progress: false,
+        map_every: 0,
+        max_scans: None,
+        interruptible: false,
+    };
     let mut log = PairingLog::default();
     let finished = execute_with(prepared, outputs, out, &mut [&mut log])?;
     let closures = closures(&finished, &log, labelled)?;

@@ -65,7 +65,7 @@ pub use odometry::{Increment, OdometryIntegrator, OdometryStats, ScanStep};
 pub use segslam_estimators::{CovarianceHealth, EstimatorConfig, Registry};
 pub use segslam_scanmatch::{FrontEndConfig, FrontEndStats, IncrementSource, StepStatus};
 pub use slam::{
-    FinishView, RunOptions, RunResult, Slam, StepHook, StepRecord, StepView, StopReason,
+    FinishView, RunOptions, RunResult, Slam, StepHook, StepRecord, StepView, StopKind, StopReason,
 };
 pub use source::{
     CarmenOdometry, OdometryOrigin, ReferenceKind, Source, SourceEvent, SourceInfo, SourceScan,

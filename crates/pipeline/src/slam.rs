@@ -142,6 +142,13 @@ pub trait StepHook {
         let _ = view;
         Ok(())
     }
+
+    /// Asked before every step: `Some(why)` ends the run there, cleanly (the estimator's
+    /// `finish` runs, every output is written). For Ctrl-C handlers and time limits; defaults
+    /// to never.
+    fn stop_requested(&self) -> Option<String> {
+        None
+    }
 }
 
 /// What a hook sees at the end of a run, after [`Estimator::finish`].
@@ -161,9 +168,31 @@ impl<F: FnMut(&StepView<'_>) -> Result<(), String>> StepHook for F {
     }
 }
 
+/// What ended a run before the end of its source.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StopKind {
+    /// A step failed: bad scan data, an estimator error.
+    #[default]
+    Step,
+    /// The source failed to deliver its next event.
+    Source,
+    /// The odometry could not be integrated (a bad odometry message).
+    Odometry,
+    /// A hook failed (a recording that could not be written, e.g. out of disk).
+    Hook,
+    /// A hook asked to stop ([`StepHook::stop_requested`]: Ctrl-C, a time limit).
+    Requested,
+    /// The estimator's [`finish`](Estimator::finish) failed.
+    Finish,
+}
+
 /// Why a run stopped before the end of its source.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StopReason {
+    /// What ended it.
+    #[serde(default)]
+    pub kind: StopKind,
     /// Index of the failed step (the scan count at the failure).
     pub step: usize,
     /// The failing scan's timestamp (s), if the failure was at a scan.
@@ -202,6 +231,10 @@ pub struct RunResult {
     pub health: Option<CovarianceHealth>,
     /// Why the run stopped early, if it did.
     pub stopped: Option<StopReason>,
+    /// Range readings that were NaN or infinite: a driver's "no return" (REP 117), invalid
+    /// beams for the extraction and the front end, counted here.
+    #[serde(default)]
+    pub non_finite_ranges: u64,
     /// What the odometry integrator saw.
     pub odometry: OdometryStats,
     /// What the scan-matching front end did (`None` with `increments = "wheel"`).
@@ -226,6 +259,8 @@ pub struct Slam {
     front_end: Option<ScanOdometry>,
     travel: (f64, f64),
     records: Vec<StepRecord>,
+    /// Range readings that were NaN or infinite (invalid beams), over the run.
+    non_finite_ranges: u64,
     /// What the truth says about each map feature (simulated sources), for the pairing
     /// checks.
     truth: TruthTracker,
@@ -410,6 +445,7 @@ impl Slam {
             front_end,
             travel: (0.0, 0.0),
             records: Vec::new(),
+            non_finite_ranges: 0,
             truth: TruthTracker::default(),
         })
     }
@@ -470,6 +506,11 @@ impl Slam {
                 .map_err(|why| PipelineError::Hook { hook: hook.name().to_string(), why })?;
         }
         Ok(())
+    }
+
+    fn count_non_finite(&mut self, step: &ScanStep) {
+        let n = step.scan.scan.ranges.iter().filter(|r| !r.is_finite()).count();
+        self.non_finite_ranges += n as u64;
     }
 
     #[allow(clippy::type_complexity)] // reason: a private triple, named at its one use
@@ -609,12 +650,15 @@ impl Slam {
     }
 
     /// Runs the loop over `source` to its end (or `options.max_scans`), calling `hooks` after
-    /// every step. A step that fails (bad source data, an estimator error) stops the run and
-    /// is reported in [`RunResult::stopped`], with the records up to it.
+    /// every step. Nothing a run meets on the way loses what it computed: a step that fails
+    /// (bad source data, an estimator error), a hook that fails (a recording that runs out of
+    /// disk) or a hook that asks to stop ([`StepHook::stop_requested`], e.g. on Ctrl-C) ends
+    /// the run with [`RunResult::stopped`] saying where and why, and the records up to it.
+    /// The estimator's [`finish`](Estimator::finish) runs at the end of the source and after
+    /// a requested stop, not after a failure.
     ///
     /// # Errors
-    /// [`PipelineError::Hook`] when a hook fails; [`PipelineError::Config`] for a bad odometry
-    /// noise model.
+    /// [`PipelineError::Config`] for a bad odometry noise model.
     pub fn run(
         &mut self,
         source: Source,
@@ -633,20 +677,30 @@ impl Slam {
         let mut stopped = None;
         let mut source = source;
         let mut ended = false;
+        let stop = |kind, step, timestamp, error: String| {
+            Some(StopReason { kind, step, timestamp, error })
+        };
         'run: while self.records.len() < limit {
             while let Some(step) = ready.pop_front() {
                 if self.records.len() >= limit {
                     break 'run;
                 }
+                let t = Some(step.scan.scan.timestamp);
+                if let Some(why) = hooks.iter().find_map(|h| h.stop_requested()) {
+                    stopped = stop(StopKind::Requested, self.records.len(), t, why);
+                    break 'run;
+                }
+                self.count_non_finite(&step);
                 match self.step(&step, &info, hooks) {
                     Ok(()) => {}
-                    Err(e @ PipelineError::Hook { .. }) => return Err(e),
+                    Err(e @ PipelineError::Hook { .. }) => {
+                        // The step itself is recorded; the hook's output ends with the step
+                        // before.
+                        stopped = stop(StopKind::Hook, self.records.len() - 1, t, e.to_string());
+                        break 'run;
+                    }
                     Err(e) => {
-                        stopped = Some(StopReason {
-                            step: self.records.len(),
-                            timestamp: Some(step.scan.scan.timestamp),
-                            error: e.to_string(),
-                        });
+                        stopped = stop(StopKind::Step, self.records.len(), t, e.to_string());
                         break 'run;
                     }
                 }
@@ -657,21 +711,18 @@ impl Slam {
             match source.next() {
                 Some(Ok(SourceEvent::Odometry(o))) => {
                     if let Err(e) = integrator.push_odometry(&o, &mut ready) {
-                        stopped = Some(StopReason {
-                            step: self.records.len(),
-                            timestamp: None,
-                            error: e.to_string(),
-                        });
+                        stopped = stop(
+                            StopKind::Odometry,
+                            self.records.len(),
+                            Some(o.timestamp),
+                            e.to_string(),
+                        );
                         break;
                     }
                 }
                 Some(Ok(SourceEvent::Scan(s))) => integrator.push_scan(s, &mut ready),
                 Some(Err(e)) => {
-                    stopped = Some(StopReason {
-                        step: self.records.len(),
-                        timestamp: None,
-                        error: e.to_string(),
-                    });
+                    stopped = stop(StopKind::Source, self.records.len(), None, e.to_string());
                     break;
                 }
                 None => {
@@ -680,29 +731,23 @@ impl Slam {
                 }
             }
         }
-        if stopped.is_none()
-            && let Some(e) = self.estimator.as_deref_mut()
-        {
+        let finishes = stopped.as_ref().is_none_or(|s: &StopReason| s.kind == StopKind::Requested);
+        if finishes && let Some(e) = self.estimator.as_deref_mut() {
+            let last_step = self.records.len().saturating_sub(1);
             match e.finish(self.associator.as_ref()) {
                 Ok(report) => {
-                    let view = FinishView {
-                        last_step: self.records.len().saturating_sub(1),
-                        report: &report,
-                        estimator: &*e,
-                    };
+                    let view = FinishView { last_step, report: &report, estimator: &*e };
                     for hook in hooks.iter_mut() {
-                        hook.on_finish(&view).map_err(|why| PipelineError::Hook {
-                            hook: hook.name().to_string(),
-                            why,
-                        })?;
+                        if let Err(why) = hook.on_finish(&view) {
+                            let error = format!("hook `{}` at the finish: {why}", hook.name());
+                            stopped = stop(StopKind::Hook, last_step, None, error);
+                            break;
+                        }
                     }
                 }
                 Err(err) => {
-                    stopped = Some(StopReason {
-                        step: self.records.len(),
-                        timestamp: None,
-                        error: format!("estimator finish: {err}"),
-                    });
+                    let error = format!("estimator finish: {err}");
+                    stopped = stop(StopKind::Finish, self.records.len(), None, error);
                 }
             }
         }
@@ -717,6 +762,7 @@ impl Slam {
             state_dim: estimator.map_or(0, |e| e.state_dim()),
             health: estimator.map(CovarianceHealth::of_estimator),
             stopped,
+            non_finite_ranges: self.non_finite_ranges,
             odometry: integrator.stats(),
             front_end: self.front_end.as_ref().map(ScanOdometry::stats),
             extraction: self.extractor.as_ref().map(|e| *e.config()),

@@ -129,6 +129,10 @@ pub struct SourceInfo {
     /// Whether scans carry the truth of what they see: beam labels (the true wall behind each
     /// beam) or ready-made observations with their true identities.
     pub beam_labels: bool,
+    /// Where and why the input was cut before its end (a log read up to a bad record or a
+    /// gzip stream cut short): the source holds what came before.
+    #[serde(default)]
+    pub truncated: Option<String>,
 }
 
 impl SourceInfo {
@@ -213,6 +217,7 @@ impl Source {
                 why: format!("{} has no laser scans", log.file.display()),
             });
         }
+        let truncated = log.truncated.as_ref().map(ToString::to_string);
         let info = SourceInfo {
             name,
             kind: "carmen".into(),
@@ -221,6 +226,7 @@ impl Source {
             odometry: origin,
             reference: None,
             beam_labels: false,
+            truncated,
         };
         let embedded = origin == OdometryOrigin::Embedded;
         let events = log.records.into_iter().flat_map(move |r| {
@@ -256,6 +262,7 @@ impl Source {
             odometry: OdometryOrigin::Simulated,
             reference: Some(ReferenceKind::GroundTruth),
             beam_labels: true,
+            truncated: None,
         };
         // Odometry messages and scans merged by time; a scan's odometry message (same
         // timestamp) goes first.
@@ -291,6 +298,7 @@ impl Source {
             odometry: OdometryOrigin::Synthetic,
             reference: Some(ReferenceKind::CorrectedPoses),
             beam_labels: false,
+            truncated: None,
         };
         let events = run.steps.into_iter().flat_map(|s| {
             [
@@ -337,6 +345,7 @@ impl Source {
             odometry: if has_odometry { OdometryOrigin::Messages } else { OdometryOrigin::None },
             reference: None,
             beam_labels: false,
+            truncated: None,
         };
         let mut events: Vec<(f64, u8, SourceEvent)> =
             run.odometry.into_iter().map(|o| (o.timestamp, 0, SourceEvent::Odometry(o))).collect();
@@ -424,6 +433,7 @@ impl Source {
             odometry: OdometryOrigin::Messages,
             reference: truth.then_some(ReferenceKind::GroundTruth),
             beam_labels: true,
+            truncated: None,
         };
         Ok(Self::from_events(info, events))
     }

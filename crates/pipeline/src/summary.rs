@@ -194,6 +194,13 @@ pub struct RunSummary {
     pub front_end: Option<crate::FrontEndStats>,
     /// Why the run stopped early, if it did.
     pub stopped: Option<StopReason>,
+    /// Where and why the input was cut before its end, if it was (the run covers what came
+    /// before).
+    #[serde(default)]
+    pub input_truncated: Option<String>,
+    /// Range readings that were NaN or infinite (invalid beams, REP 117).
+    #[serde(default)]
+    pub non_finite_ranges: u64,
 }
 
 /// The estimated trajectory of a run, one pose per scan.
@@ -342,6 +349,8 @@ impl RunSummary {
             odometry: result.odometry,
             front_end: result.front_end,
             stopped: result.stopped.clone(),
+            input_truncated: result.info.truncated.clone(),
+            non_finite_ranges: result.non_finite_ranges,
         })
     }
 }

@@ -114,8 +114,14 @@ pub(crate) fn run(
         let mut a = quiet(RunArgs::sim("corridor"), e, config);
         a.seed = Some(seed);
         let prepared = prepare(&a, registry)?;
-        let outputs =
-            Outputs { mcap: false, plots: true, progress: false, map_every: 0, max_scans: None };
+        let outputs = Outputs {
+            mcap: false,
+            plots: true,
+            progress: false,
+            map_every: 0,
+            max_scans: None,
+            interruptible: false,
+        };
         let finished = execute_with(prepared, outputs, &out.join(e), &mut [])?;
         let t = trace(e, &finished.records, finished.summary.anees)?;
         eprintln!(

@@ -294,6 +294,7 @@ impl Cell {
             progress: false,
             map_every: 0,
             max_scans: args.max_scans,
+            interruptible: false,
         };
         let mut log = PairingLog::default();
         let finished =

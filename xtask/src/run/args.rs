@@ -84,6 +84,10 @@ pub(crate) struct RunArgs {
     /// Do not write `run.mcap` (faster batch runs).
     #[arg(long)]
     pub(crate) no_mcap: bool,
+    /// Refuse a log with a bad record or a cut gzip stream in the middle; by default the
+    /// run covers the records before it and `summary.json` says where and why it was cut.
+    #[arg(long)]
+    pub(crate) strict: bool,
     /// Do not draw `map.png` and `map.svg`.
     #[arg(long)]
     pub(crate) no_plots: bool,
@@ -126,6 +130,7 @@ impl RunArgs {
             beams: 361,
             uncalibrated: false,
             no_mcap: false,
+            strict: false,
             no_plots: false,
             map_every: 20,
             quiet: false,

@@ -40,7 +40,7 @@ mod outputs;
 mod prepare;
 
 pub(crate) use args::{RunArgs, world_name};
-pub(crate) use outputs::{Finished, Outputs, execute, execute_with};
+pub(crate) use outputs::{Finished, Outputs, execute, execute_with, install_interrupt_handler};
 pub(crate) use prepare::{base_config, load_world_file, prepare};
 
 use std::fmt::Write as _;
@@ -60,6 +60,7 @@ impl Outputs {
             progress: !args.quiet,
             map_every: args.map_every,
             max_scans: args.max_scans,
+            interruptible: true,
         }
     }
 }
@@ -129,8 +130,19 @@ pub(crate) fn print_summary(finished: &Finished) {
         ),
         None => println!("  covariance health: no estimator (no scan)"),
     }
+    if let Some(cut) = &s.input_truncated {
+        println!(
+            "  INPUT CUT SHORT: {cut} (the run covers the records before it; --strict refuses)"
+        );
+    }
+    if s.non_finite_ranges > 0 {
+        println!("  {} NaN or infinite ranges (no return): invalid beams", s.non_finite_ranges);
+    }
     if let Some(stop) = &s.stopped {
         println!("  STOPPED at step {}: {}", stop.step, stop.error);
+    }
+    for f in &finished.output_errors {
+        println!("  NOT WRITTEN {}: {}", f.file, f.error);
     }
     println!("  wrote {}: {}", finished.out.display(), finished.files.join(", "));
 }
@@ -154,6 +166,14 @@ pub(crate) fn check_finished(finished: &Finished) -> Result<()> {
             stop.step,
             finished.out.join("summary.json").display(),
             stop.error
+        );
+    }
+    if let Some(f) = finished.output_errors.first() {
+        bail!(
+            "{} of the run's outputs could not be written, {} first: {}",
+            finished.output_errors.len(),
+            f.file,
+            f.error
         );
     }
     if let Some(h) = &s.covariance_health
@@ -183,6 +203,7 @@ pub(crate) fn run(args: &RunArgs, registry: &Registry) -> Result<()> {
     let out = args.out.clone().unwrap_or_else(|| {
         default_out(&prepared.source.info().name, &prepared.config, prepared.seed)
     });
+    install_interrupt_handler()?;
     let finished = execute(prepared, Outputs::from_args(args), &out)?;
     print_summary(&finished);
     let _ = std::io::stdout().flush();

@@ -6,6 +6,8 @@ use std::fmt::Write as _;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result, anyhow};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -92,6 +94,8 @@ pub(crate) struct Outputs {
     pub(crate) progress: bool,
     pub(crate) map_every: usize,
     pub(crate) max_scans: Option<usize>,
+    /// Stop cleanly on Ctrl-C ([`install_interrupt_handler`] must have run).
+    pub(crate) interruptible: bool,
 }
 
 /// `summary.json`: the run summary, with what it ran and where.
@@ -102,6 +106,8 @@ struct SummaryFile<'a> {
     seed: Option<u64>,
     notes: &'a [String],
     outputs: Vec<String>,
+    /// Outputs that could not be written, with why.
+    output_errors: &'a [OutputError],
     config: &'a RunConfig,
     provenance: Provenance,
 }
@@ -123,6 +129,8 @@ pub(crate) struct Finished {
     pub(crate) summary: RunSummary,
     pub(crate) out: PathBuf,
     pub(crate) files: Vec<String>,
+    /// Outputs that could not be written.
+    pub(crate) output_errors: Vec<OutputError>,
     /// One record per scan.
     pub(crate) records: Vec<StepRecord>,
     /// The robot's estimate after the estimator's `finish()`.
@@ -201,12 +209,92 @@ fn landmarks(features: &[MapFeature], truth: &[(u64, Vector2<f64>)]) -> Vec<Land
         .collect()
 }
 
+/// Set by the Ctrl-C handler of [`install_interrupt_handler`].
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// Installs the Ctrl-C (SIGINT) handler, once per process: the first Ctrl-C asks the run to
+/// stop after the step under way and to write everything it has; a second one aborts at once
+/// (exit status 130).
+pub(crate) fn install_interrupt_handler() -> Result<()> {
+    static INSTALLED: OnceLock<Result<(), String>> = OnceLock::new();
+    INSTALLED
+        .get_or_init(|| {
+            ctrlc::set_handler(|| {
+                if INTERRUPTED.swap(true, Ordering::SeqCst) {
+                    eprintln!("second interrupt: aborting without writing");
+                    std::process::exit(130);
+                }
+                eprintln!(
+                    "interrupt: stopping after this step and writing what the run has \
+                     (Ctrl-C again to abort)"
+                );
+            })
+            .map_err(|e| e.to_string())
+        })
+        .clone()
+        .map_err(|e| anyhow!("installing the Ctrl-C handler: {e}"))
+}
+
+/// Asks the run to stop once Ctrl-C was pressed.
+struct Interrupt;
+
+impl StepHook for Interrupt {
+    fn name(&self) -> &str {
+        "interrupt"
+    }
+
+    fn on_step(&mut self, _view: &StepView<'_>) -> Result<(), String> {
+        Ok(())
+    }
+
+    fn stop_requested(&self) -> Option<String> {
+        INTERRUPTED.load(Ordering::SeqCst).then(|| "interrupted (SIGINT, Ctrl-C)".to_string())
+    }
+}
+
+/// An output that could not be written, in `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct OutputError {
+    /// The file.
+    pub(crate) file: String,
+    /// Why, printed.
+    pub(crate) error: String,
+}
+
+/// The files written so far and the ones that failed: one failing output (a full disk, a
+/// bad path) does not stop the others.
+#[derive(Default)]
+struct Written {
+    files: Vec<String>,
+    failed: Vec<OutputError>,
+}
+
+impl Written {
+    fn attempt(&mut self, file: &str, result: Result<()>) {
+        match result {
+            Ok(()) => self.files.push(file.to_string()),
+            Err(e) => {
+                self.failed.push(OutputError { file: file.to_string(), error: format!("{e:#}") })
+            }
+        }
+    }
+}
+
 /// Runs a prepared source and writes every output into `out`.
 pub(crate) fn execute(prepared: Prepared, outputs: Outputs, out: &Path) -> Result<Finished> {
     execute_with(prepared, outputs, out, &mut [])
 }
 
 /// [`execute`] with more hooks, called after the progress bar and the recorder.
+///
+/// Whatever stops the run (a bad record, an estimator error, a recording that runs out of
+/// disk, Ctrl-C) the outputs are written for the steps done: `trajectory.tum` and `steps.csv`
+/// up to the last completed step, `run.mcap` finished properly, and `summary.json` saying
+/// where and why the run stopped and which outputs, if any, could not be written.
+///
+/// # Errors
+/// A bad configuration, an output folder that cannot be made, or a `summary.json` that
+/// cannot be written.
 pub(crate) fn execute_with(
     prepared: Prepared,
     outputs: Outputs,
@@ -218,7 +306,7 @@ pub(crate) fn execute_with(
     let mut slam = Slam::with_registry(config.clone(), registry)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let info = source.info().clone();
-    let mut files = Vec::new();
+    let mut written = Written::default();
 
     let total =
         outputs.max_scans.map_or(info.num_scans, |m| Some(info.num_scans.map_or(m, |n| n.min(m))));
@@ -237,15 +325,20 @@ pub(crate) fn execute_with(
     );
     let mut progress = Progress { bar: bar.clone() };
     let mcap_path = out.join("run.mcap");
-    let mut mcap = if outputs.mcap {
-        let recorder = RunRecorder::create(&mcap_path, RecorderConfig::default())?;
-        Some(McapHook { recorder, map_every: outputs.map_every })
-    } else {
-        None
-    };
+    let mut mcap = None;
+    if outputs.mcap {
+        match RunRecorder::create(&mcap_path, RecorderConfig::default()) {
+            Ok(recorder) => mcap = Some(McapHook { recorder, map_every: outputs.map_every }),
+            Err(e) => written.attempt("run.mcap", Err(e.into())),
+        }
+    }
+    let mut interrupt = Interrupt;
     let options = RunOptions { max_scans: outputs.max_scans };
     let result = {
         let mut hooks: Vec<&mut dyn StepHook> = vec![&mut progress];
+        if outputs.interruptible {
+            hooks.push(&mut interrupt);
+        }
         if let Some(m) = mcap.as_mut() {
             hooks.push(m);
         }
@@ -257,66 +350,92 @@ pub(crate) fn execute_with(
     bar.finish_and_clear();
     let records = &result.records;
     let t_end = records.last().map_or(0.0, |r| r.timestamp);
-    let map = map_snapshot(&result.features, t_end)?;
+    let map = map_snapshot(&result.features, t_end);
 
     if let Some(mut m) = mcap {
-        m.recorder.map(&map)?;
-        m.recorder.finish()?;
-        files.push("run.mcap".to_string());
+        let finish = || -> Result<()> {
+            if let Ok(map) = &map {
+                m.recorder.map(map)?;
+            }
+            m.recorder.finish()?;
+            Ok(())
+        };
+        written.attempt("run.mcap", finish());
     }
     let estimate = estimated_trajectory(records);
     let odometry = odometry_trajectory(records);
     let reference = reference_trajectory(records);
-    write_tum(out.join("trajectory.tum"), &estimate)?;
-    files.push("trajectory.tum".into());
+    written.attempt(
+        "trajectory.tum",
+        write_tum(out.join("trajectory.tum"), &estimate).map_err(Into::into),
+    );
     if !odometry.is_empty() {
-        write_tum(out.join("odometry.tum"), &odometry)?;
-        files.push("odometry.tum".into());
+        written.attempt(
+            "odometry.tum",
+            write_tum(out.join("odometry.tum"), &odometry).map_err(Into::into),
+        );
     }
     if !reference.is_empty() {
-        write_tum(out.join("reference.tum"), &reference)?;
-        files.push("reference.tum".into());
+        written.attempt(
+            "reference.tum",
+            write_tum(out.join("reference.tum"), &reference).map_err(Into::into),
+        );
     }
     let points = landmarks(&result.features, &truth);
+    let segments = map.as_ref().is_ok_and(|m| !m.segments.is_empty());
     // Segments go to map.json (io's map format); point landmarks to landmarks.json.
-    if !map.segments.is_empty() || points.is_empty() {
-        map.write_json(out.join("map.json"))?;
-        files.push("map.json".into());
+    if segments || points.is_empty() {
+        let json = match &map {
+            Ok(m) => m.write_json(out.join("map.json")).map_err(Into::into),
+            Err(e) => Err(anyhow!("the final map: {e}")),
+        };
+        written.attempt("map.json", json);
     }
     if !points.is_empty() {
-        write_json(&out.join("landmarks.json"), &points)?;
-        files.push("landmarks.json".into());
+        written.attempt("landmarks.json", write_json(&out.join("landmarks.json"), &points));
     }
-    std::fs::write(out.join("steps.csv"), steps_csv(records))
-        .with_context(|| format!("writing {}", out.join("steps.csv").display()))?;
-    files.push("steps.csv".into());
-    std::fs::write(out.join("config.toml"), config.to_toml()?)
-        .with_context(|| format!("writing {}", out.join("config.toml").display()))?;
-    files.push("config.toml".into());
+    written.attempt(
+        "steps.csv",
+        std::fs::write(out.join("steps.csv"), steps_csv(records))
+            .with_context(|| format!("writing {}", out.join("steps.csv").display())),
+    );
+    let toml = config.to_toml().map_err(Into::into).and_then(|t| {
+        std::fs::write(out.join("config.toml"), t)
+            .with_context(|| format!("writing {}", out.join("config.toml").display()))
+    });
+    written.attempt("config.toml", toml);
 
     let summary = RunSummary::new(&result, relations.as_deref())?;
-    if outputs.plots {
+    if outputs.plots
+        && let Ok(map) = &map
+    {
         let est = poses(&estimate);
         let odo = poses(&odometry);
         let refp = poses(&reference);
-        if !map.segments.is_empty() || points.is_empty() {
-            MapSvg::new(&map, SvgStyle::default())
+        if segments || points.is_empty() {
+            let svg = MapSvg::new(map, SvgStyle::default())
                 .trajectory("odometry", "#e69f00", &odo)
                 .trajectory("reference", "#009e73", &refp)
                 .trajectory("estimate", "#0072b2", &est)
-                .write(out.join("map.svg"))?;
-            files.push("map.svg".into());
+                .write(out.join("map.svg"));
+            written.attempt("map.svg", svg.map_err(Into::into));
         }
-        let scene = Scene { map: &map, walls, points: &points, truth: &truth };
-        picture(&summary, &result, &scene, est, odo, refp).write_png(&out.join("map.png"), 1400)?;
-        files.push("map.png".into());
+        let scene = Scene { map, walls, points: &points, truth: &truth };
+        let png = picture(&summary, &result, &scene, est, odo, refp)
+            .write_png(&out.join("map.png"), 1400);
+        written.attempt("map.png", png);
     }
+    let Written { mut files, failed } = written;
     files.push("summary.json".into());
+    for f in &failed {
+        eprintln!("could not write {}: {}", out.join(&f.file).display(), f.error);
+    }
     let file = SummaryFile {
         summary: &summary,
         seed,
         notes: &notes,
         outputs: files.clone(),
+        output_errors: &failed,
         config: &config,
         provenance: provenance("cargo xtask run"),
     };
@@ -325,6 +444,7 @@ pub(crate) fn execute_with(
         summary,
         out: out.to_path_buf(),
         files,
+        output_errors: failed,
         records: result.records,
         final_robot: result.final_robot,
     })

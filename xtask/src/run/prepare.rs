@@ -272,7 +272,12 @@ fn input(args: &RunArgs, path: &Path, registry: &Registry) -> Result<Prepared> {
     let sim = SimulatedLogPaths::for_log(path);
     let is_sim = sim.truth.is_file();
     let reading = if is_sim { CarmenConfig::exact() } else { CarmenConfig::default() };
-    let log = CarmenLog::load(path, reading)?;
+    let log = if args.strict {
+        CarmenLog::load(path, reading)?
+    } else {
+        CarmenLog::load_partial(path, reading)?
+    };
+    let cut = log.truncated.as_ref().map(|t| format!("{}: input cut short, {t}", path.display()));
     let preset = if is_sim { RunConfig::simulator() } else { RunConfig::real() };
     let config = base_config(args, preset, registry)?;
     let mut walls = Vec::new();
@@ -288,6 +293,7 @@ fn input(args: &RunArgs, path: &Path, registry: &Registry) -> Result<Prepared> {
             walls = walls_of(&World::from_json_str(&text)?);
         }
     }
+    notes.extend(cut);
     let mut prepared = Prepared::new(source, config, registry);
     prepared.walls = walls;
     prepared.notes = notes;
