@@ -45,23 +45,38 @@ impl StepHook for McapHook {
         let rec = &mut self.recorder;
         // A source of ready-made observations (rb-logs) has no beams to record.
         if !view.scan.scan.is_empty() {
-            rec.scan(&view.scan.scan).map_err(|e| e.to_string())?;
+            rec.scan(&view.scan.scan).map_err(|e| with_sources(&e))?;
         }
         if let Some(p) = r.odometry_pose {
             rec.odometry(&Odometry { timestamp: r.timestamp, reading: OdometryReading::Pose(p) })
-                .map_err(|e| e.to_string())?;
+                .map_err(|e| with_sources(&e))?;
         }
-        rec.estimate(r.timestamp, &r.robot, Some(&r.robot_cov)).map_err(|e| e.to_string())?;
+        rec.estimate(r.timestamp, &r.robot, Some(&r.robot_cov)).map_err(|e| with_sources(&e))?;
         if let Some(p) = r.reference {
-            rec.reference(r.timestamp, &p).map_err(|e| e.to_string())?;
+            rec.reference(r.timestamp, &p).map_err(|e| with_sources(&e))?;
         }
         if self.map_every > 0 && r.index.is_multiple_of(self.map_every) {
             let map =
-                map_snapshot(&view.estimator.features(), r.timestamp).map_err(|e| e.to_string())?;
-            rec.map(&map).map_err(|e| e.to_string())?;
+                map_snapshot(&view.estimator.features(), r.timestamp).map_err(|e| with_sources(&e))?;
+            rec.map(&map).map_err(|e| with_sources(&e))?;
         }
         Ok(())
     }
+}
+
+/// An error with the errors under it (an MCAP write error says only "I/O error"; the
+/// operating system's "No space left on device" is its source).
+fn with_sources(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut source = e.source();
+    while let Some(inner) = source {
+        let t = inner.to_string();
+        if !s.contains(&t) {
+            s = format!("{s}: {t}");
+        }
+        source = inner.source();
+    }
+    s
 }
 
 /// The progress bar: scans per second, features.
