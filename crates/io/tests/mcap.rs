@@ -297,6 +297,40 @@ fn broken_messages_and_files_are_errors() {
     assert!(rec.estimate(1.0, &Pose2::new(f64::NAN, 0.0, 0.0), None).is_err());
 }
 
+#[test]
+fn a_cut_recording_reads_up_to_the_cut_with_read_partial() {
+    let r = run();
+    let good = record(&r, RecorderConfig::default());
+    let whole = read(good.clone()).unwrap();
+    assert!(whole.truncated.is_none());
+    let partial = |bytes: Vec<u8>| {
+        McapRun::collect_up_to_error(McapSource::from_reader(
+            Cursor::new(bytes),
+            "cut.mcap",
+            McapReadConfig::default(),
+        )?)
+    };
+    assert_eq!(partial(good.clone()).unwrap(), whole);
+    let mut kept_some = false;
+    for cut in [good.len() / 4, good.len() / 2, good.len() * 3 / 4, good.len() - 9] {
+        match partial(good[..cut].to_vec()) {
+            Ok(back) => {
+                // What was kept is the start of the run, in order, and says where it stopped.
+                let why = back.truncated.as_deref().expect("cut");
+                assert!(why.contains("cut.mcap") && why.contains("stopped after"), "{why}");
+                let n = back.scans.len();
+                assert!(n <= 25);
+                assert_eq!(back.scans[..], whole.scans[..n], "cut at {cut}");
+                assert_eq!(back.estimates[..], whole.estimates[..back.estimates.len()]);
+                kept_some |= n > 0;
+            }
+            // A cut inside the first chunk leaves no message to keep: still an error.
+            Err(e) => assert!(matches!(e, IoError::Mcap { .. }), "cut at {cut}: {e}"),
+        }
+    }
+    assert!(kept_some, "some cut keeps scans");
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
 

@@ -337,6 +337,7 @@ impl Source {
         }
         let has_odometry = !run.odometry.is_empty();
         let reference: Vec<StampedPose> = run.reference.iter().map(|p| p.stamped).collect();
+        let truncated = run.truncated.clone();
         let info = SourceInfo {
             name,
             kind: "mcap".into(),
@@ -345,7 +346,7 @@ impl Source {
             odometry: if has_odometry { OdometryOrigin::Messages } else { OdometryOrigin::None },
             reference: None,
             beam_labels: false,
-            truncated: None,
+            truncated,
         };
         let mut events: Vec<(f64, u8, SourceEvent)> =
             run.odometry.into_iter().map(|o| (o.timestamp, 0, SourceEvent::Odometry(o))).collect();

@@ -56,8 +56,8 @@ impl StepHook for McapHook {
             rec.reference(r.timestamp, &p).map_err(|e| with_sources(&e))?;
         }
         if self.map_every > 0 && r.index.is_multiple_of(self.map_every) {
-            let map =
-                map_snapshot(&view.estimator.features(), r.timestamp).map_err(|e| with_sources(&e))?;
+            let map = map_snapshot(&view.estimator.features(), r.timestamp)
+                .map_err(|e| with_sources(&e))?;
             rec.map(&map).map_err(|e| with_sources(&e))?;
         }
         Ok(())

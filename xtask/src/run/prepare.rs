@@ -265,9 +265,17 @@ fn input(args: &RunArgs, path: &Path, registry: &Registry) -> Result<Prepared> {
         return rblog(args, path, stem, registry);
     }
     if name.ends_with(".mcap") {
-        let run = McapRun::read(path, McapReadConfig::default())?;
+        let run = if args.strict {
+            McapRun::read(path, McapReadConfig::default())?
+        } else {
+            McapRun::read_partial(path, McapReadConfig::default())?
+        };
+        let cut =
+            run.truncated.as_ref().map(|t| format!("{}: input cut short, {t}", path.display()));
         let config = base_config(args, RunConfig::real(), registry)?;
-        return Ok(Prepared::new(Source::mcap(run, stem)?, config, registry));
+        let mut prepared = Prepared::new(Source::mcap(run, stem)?, config, registry);
+        prepared.notes.extend(cut);
+        return Ok(prepared);
     }
     let sim = SimulatedLogPaths::for_log(path);
     let is_sim = sim.truth.is_file();

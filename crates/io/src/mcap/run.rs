@@ -28,6 +28,9 @@ pub struct McapRun {
     pub maps: Vec<MapSnapshot>,
     /// Messages skipped, by topic.
     pub skipped: BTreeMap<String, u64>,
+    /// Where and why reading stopped before the end of the file (only from
+    /// [`McapRun::read_partial`]): the messages before it are kept.
+    pub truncated: Option<String>,
 }
 
 impl McapRun {
@@ -40,14 +43,46 @@ impl McapRun {
         Self::collect(McapSource::open(path, config)?)
     }
 
+    /// Reads the messages of an MCAP file up to its first error (a file cut short when the
+    /// recorder lost power, a message that does not decode), keeping every message before it
+    /// and saying where and why in [`McapRun::truncated`].
+    ///
+    /// # Errors
+    /// As [`McapRun::read`] when the error comes before the first message.
+    pub fn read_partial(path: impl AsRef<Path>, config: McapReadConfig) -> Result<Self, IoError> {
+        Self::collect_up_to_error(McapSource::open(path, config)?)
+    }
+
     /// Reads every message of a source.
     ///
     /// # Errors
     /// As [`McapRun::read`].
     pub fn collect(source: McapSource) -> Result<Self, IoError> {
+        Self::gather(source, true)
+    }
+
+    /// [`McapRun::read_partial`] from a source.
+    ///
+    /// # Errors
+    /// As [`McapRun::read_partial`].
+    pub fn collect_up_to_error(source: McapSource) -> Result<Self, IoError> {
+        Self::gather(source, false)
+    }
+
+    fn gather(source: McapSource, strict: bool) -> Result<Self, IoError> {
         let mut run = Self::default();
+        let mut messages = 0u64;
         for item in source {
-            match item? {
+            let item = match item {
+                Ok(item) => item,
+                Err(e) if strict || messages == 0 => return Err(e),
+                Err(e) => {
+                    run.truncated = Some(format!("stopped after {messages} messages: {e}"));
+                    break;
+                }
+            };
+            messages += 1;
+            match item {
                 McapItem::Scan { origin: ScanOrigin::Segslam, scan, .. } => run.scans.push(scan),
                 McapItem::Scan { topic, scan, .. } => {
                     run.foxglove_scans.entry(topic).or_default().push(scan)
