@@ -71,8 +71,7 @@ impl McapRun {
 
     fn gather(source: McapSource, strict: bool) -> Result<Self, IoError> {
         let mut run = Self::default();
-        let mut messages = 0u64;
-        for item in source {
+        for (messages, item) in source.enumerate() {
             let item = match item {
                 Ok(item) => item,
                 Err(e) if strict || messages == 0 => return Err(e),
@@ -81,7 +80,6 @@ impl McapRun {
                     break;
                 }
             };
-            messages += 1;
             match item {
                 McapItem::Scan { origin: ScanOrigin::Segslam, scan, .. } => run.scans.push(scan),
                 McapItem::Scan { topic, scan, .. } => {
