@@ -155,7 +155,7 @@ fn a_log_cut_short_runs_to_the_cut_unless_strict() {
 
     let out_dir = dir.join("run");
     let out = xtask()
-        .args(["run", "--estimator", "ekf", "--quiet", "--no-plots", "--no-mcap", "--input"])
+        .args(["run", "--estimator", "ekf", "--quiet", "--no-plots", "--input"])
         .arg(&cut)
         .arg("--out")
         .arg(&out_dir)
@@ -170,7 +170,10 @@ fn a_log_cut_short_runs_to_the_cut_unless_strict() {
     let steps = s["scans"].as_u64().unwrap() as usize;
     assert!(steps > 10, "{steps}");
     assert_eq!(tum_rows(&out_dir.join("trajectory.tum")), steps);
+    assert_eq!(csv_rows(&out_dir.join("steps.csv")), steps);
     assert!(s["stopped"].is_null());
+    let run = McapRun::read(out_dir.join("run.mcap"), McapReadConfig::default()).unwrap();
+    assert_eq!(run.estimates.len(), steps);
 
     let out = xtask()
         .args(["run", "--estimator", "ekf", "--quiet", "--no-plots", "--strict", "--input"])
