@@ -258,6 +258,15 @@ pub struct ScanOdometry {
     iterations: usize,
 }
 
+/// A match the gate accepted, as an increment from the previous scan.
+struct Accepted {
+    m: MatchResult,
+    u_s: Pose2,
+    info_s: Matrix3<f64>,
+    cov_s: Matrix3<f64>,
+    with_wheels: bool,
+}
+
 impl ScanOdometry {
     /// A front end producing `source` increments; `preset` is the wheels' noise before any
     /// calibration.
@@ -299,6 +308,100 @@ impl ScanOdometry {
         s.mean_iterations = if matches > 0 { self.iterations as f64 / matches as f64 } else { 0.0 };
         s.calibration = Some(self.calibrator.state());
         s
+    }
+
+    /// The covariance of a match from the newest keyframe alone: the older keyframes of a
+    /// local map sit where the chain of matches put them, an error the covariance of a match
+    /// against them leaves out. They make the match more precise and robust (its pose is
+    /// kept); the match on the newest keyframe alone, less precise, gives the covariance, on
+    /// the safe side.
+    fn covariance_from_newest(&self, m: MatchResult, points: &ScanPoints) -> MatchResult {
+        let Some(newest) = &self.newest else {
+            return m;
+        };
+        match match_scan(newest, points, &m.pose, &self.config.icp) {
+            Ok(alone) => MatchResult {
+                information: alone.information,
+                cov: alone.cov,
+                weakest_std: alone.weakest_std,
+                conditioning: alone.conditioning,
+                degenerate: alone.degenerate,
+                ..m
+            },
+            Err(_) => m,
+        }
+    }
+
+    /// The gate on a match `u_s` (covariance `cov_s`) as an increment from the previous scan:
+    /// `Some(with_wheels)` when it is compatible with the wheels, or (wheels that jumped) with
+    /// the previous increment, or good enough to be trusted on its own; `None` to reject it.
+    fn gate_accepts(
+        &self,
+        m: &MatchResult,
+        u_s: &Pose2,
+        cov_s: &Matrix3<f64>,
+        wheel: Option<&(Pose2, Matrix3<f64>)>,
+    ) -> Option<bool> {
+        let compatible = |u: &Pose2, q: &Matrix3<f64>| {
+            let e = u_s.residual(u);
+            (cov_s + q * self.config.gate_inflation)
+                .try_inverse()
+                .is_some_and(|s| (e.transpose() * s * e)[(0, 0)] <= self.gate)
+        };
+        let with_wheels = wheel.is_none_or(|(u, q)| compatible(u, q));
+        let last = self.last_increment;
+        let smooth = compatible(&last, &self.calibrator.covariance(&last));
+        // A match this good is not a wrong one: the wheels and the previous motion are both
+        // off (a wheel jump as a turn begins).
+        let trusted = m.overlap > self.config.trusted_overlap && m.degenerate.is_none();
+        (with_wheels || smooth || trusted).then_some(with_wheels)
+    }
+
+    /// The increment of an accepted match: fused with the wheels in information form when
+    /// they agree (the calibration observing the pair), the match alone otherwise.
+    fn fuse(
+        &mut self,
+        accepted: &Accepted,
+        wheel: Option<(Pose2, Matrix3<f64>)>,
+        raw_wheel: Option<Pose2>,
+    ) -> ((Pose2, Matrix3<f64>), StepStatus) {
+        let Accepted { m, u_s, info_s, cov_s, with_wheels } = accepted;
+        let (u_s, info_s, cov_s, with_wheels) = (*u_s, *info_s, *cov_s, *with_wheels);
+        let degenerate = m.degenerate.is_some();
+        let (increment, status) = match wheel {
+            Some((u_w, q)) if with_wheels => {
+                if !degenerate && let Some(raw) = raw_wheel {
+                    self.calibrator.observe(&raw, &u_s, &cov_s);
+                }
+                let e = u_s.residual(&u_w);
+                let lambda = info_s + invert_information(&q);
+                let cov_f = invert_information(&lambda);
+                let du = cov_f * info_s * e;
+                let u_f = Pose2::from_vector(&(u_w.to_vector() + du));
+                match (self.source, degenerate) {
+                    (_, true) => ((u_f, cov_f), StepStatus::Degenerate),
+                    (IncrementSource::ScanMatched, false) => ((u_s, cov_s), StepStatus::Matched),
+                    _ => ((u_f, cov_f), StepStatus::Fused),
+                }
+            }
+            // No wheels, or wheels that disagree with a match that continues the motion:
+            // the match alone.
+            _ => {
+                if wheel.is_some() {
+                    self.stats.wheel_outliers += 1;
+                }
+                (
+                    (u_s, cov_s),
+                    if degenerate { StepStatus::Degenerate } else { StepStatus::Matched },
+                )
+            }
+        };
+        if degenerate {
+            self.stats.degenerate += 1;
+        } else {
+            self.stats.matched += 1;
+        }
+        (increment, status)
     }
 
     fn new_keyframe(&mut self, points: ScanPoints, pose_in_keyframe: Pose2) {
@@ -402,20 +505,7 @@ impl ScanOdometry {
                 // against them leaves out. They make the match more precise and robust (its pose
                 // is kept); the match on the newest keyframe alone, less precise, gives the
                 // covariance, on the safe side.
-                let m = match &self.newest {
-                    Some(newest) => match match_scan(newest, &points, &m.pose, &self.config.icp) {
-                        Ok(alone) => MatchResult {
-                            information: alone.information,
-                            cov: alone.cov,
-                            weakest_std: alone.weakest_std,
-                            conditioning: alone.conditioning,
-                            degenerate: alone.degenerate,
-                            ..m
-                        },
-                        Err(_) => m,
-                    },
-                    None => m,
-                };
+                let m = self.covariance_from_newest(m, &points);
                 self.iterations += m.iterations;
                 // The match as an increment from the previous scan: u = T_kp⁻¹ ⊕ T_kc, linear
                 // in u.
@@ -427,22 +517,8 @@ impl ScanOdometry {
                 out.inliers = m.inliers;
                 out.iterations = m.iterations;
                 out.conditioning = m.conditioning;
-                // The gate: compatible with the wheels, or (wheels that jumped) with the previous
-                // increment.
-                let compatible = |u: &Pose2, q: &Matrix3<f64>| {
-                    let e = u_s.residual(u);
-                    (cov_s + q * self.config.gate_inflation)
-                        .try_inverse()
-                        .is_some_and(|s| (e.transpose() * s * e)[(0, 0)] <= self.gate)
-                };
-                let with_wheels = wheel.is_none_or(|(u, q)| compatible(&u, &q));
-                let last = self.last_increment;
-                let smooth = compatible(&last, &self.calibrator.covariance(&last));
-                // A match this good is not a wrong one: the wheels and the previous motion are
-                // both off (a wheel jump as a turn begins).
-                let trusted = m.overlap > self.config.trusted_overlap && m.degenerate.is_none();
-                if with_wheels || smooth || trusted {
-                    accepted = Some((m, u_s, info_s, cov_s, with_wheels));
+                if let Some(with_wheels) = self.gate_accepts(&m, &u_s, &cov_s, wheel.as_ref()) {
+                    accepted = Some(Accepted { m, u_s, info_s, cov_s, with_wheels });
                     break;
                 }
             }
@@ -456,7 +532,7 @@ impl ScanOdometry {
                 guesses.push(t_kp.between(&found));
             }
         }
-        let Some((m, u_s, info_s, cov_s, with_wheels)) = accepted else {
+        let Some(accepted) = accepted else {
             if out.scan_only.is_some() {
                 self.stats.rejected += 1;
                 out.status = StepStatus::Rejected;
@@ -473,47 +549,14 @@ impl ScanOdometry {
             }
             return Ok(out);
         };
-        let degenerate = m.degenerate.is_some();
-        let (increment, status) = match wheel {
-            Some((u_w, q)) if with_wheels => {
-                if !degenerate && let Some(raw) = raw_wheel {
-                    self.calibrator.observe(&raw, &u_s, &cov_s);
-                }
-                let e = u_s.residual(&u_w);
-                let lambda = info_s + invert_information(&q);
-                let cov_f = invert_information(&lambda);
-                let du = cov_f * info_s * e;
-                let u_f = Pose2::from_vector(&(u_w.to_vector() + du));
-                match (self.source, degenerate) {
-                    (_, true) => ((u_f, cov_f), StepStatus::Degenerate),
-                    (IncrementSource::ScanMatched, false) => ((u_s, cov_s), StepStatus::Matched),
-                    _ => ((u_f, cov_f), StepStatus::Fused),
-                }
-            }
-            // No wheels, or wheels that disagree with a match that continues the motion:
-            // the match alone.
-            _ => {
-                if wheel.is_some() {
-                    self.stats.wheel_outliers += 1;
-                }
-                (
-                    (u_s, cov_s),
-                    if degenerate { StepStatus::Degenerate } else { StepStatus::Matched },
-                )
-            }
-        };
-        if degenerate {
-            self.stats.degenerate += 1;
-        } else {
-            self.stats.matched += 1;
-        }
+        let (increment, status) = self.fuse(&accepted, wheel, raw_wheel);
         out.status = status;
         out.increment = Some(increment);
         self.last_increment = increment.0;
         let t_kc = t_kp.compose(&increment.0);
         if t_kc.x.hypot(t_kc.y) >= self.config.keyframe_distance
             || t_kc.theta.abs() >= self.config.keyframe_rotation
-            || m.overlap < self.config.keyframe_overlap
+            || accepted.m.overlap < self.config.keyframe_overlap
         {
             self.new_keyframe(points, t_kc);
             out.keyframe = true;
