@@ -57,6 +57,7 @@ pub mod map;
 pub mod mcap;
 pub mod rblog;
 pub mod relations;
+pub mod ros2;
 pub mod simlog;
 pub mod synth;
 mod text;

@@ -1,0 +1,262 @@
+//! The ROS 2 messages segslam reads, decoded from CDR field by field as their definitions
+//! give them (`sensor_msgs/msg/LaserScan`, `nav_msgs/msg/Odometry`, `tf2_msgs/msg/TFMessage`,
+//! `geometry_msgs/msg/PoseStamped`, `geometry_msgs/msg/PoseWithCovarianceStamped`).
+
+use super::cdr::{CdrError, CdrReader};
+
+/// `builtin_interfaces/msg/Time`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Time {
+    /// Seconds.
+    pub sec: i32,
+    /// Nanoseconds, `0 ≤ nanosec < 10⁹`.
+    pub nanosec: u32,
+}
+
+impl Time {
+    /// The time in nanoseconds.
+    #[must_use]
+    pub fn nanos(&self) -> i64 {
+        i64::from(self.sec) * 1_000_000_000 + i64::from(self.nanosec)
+    }
+
+    /// The time in seconds.
+    #[must_use]
+    pub fn seconds(&self) -> f64 {
+        f64::from(self.sec) + f64::from(self.nanosec) * 1e-9
+    }
+}
+
+/// `std_msgs/msg/Header`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Header {
+    /// When the data was taken.
+    pub stamp: Time,
+    /// The frame the data is in.
+    pub frame_id: String,
+}
+
+/// `sensor_msgs/msg/LaserScan`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LaserScanMsg {
+    /// Stamp (the first beam's time) and the laser's frame.
+    pub header: Header,
+    /// The first beam's angle (rad).
+    pub angle_min: f32,
+    /// The last beam's angle (rad).
+    pub angle_max: f32,
+    /// Between beams (rad).
+    pub angle_increment: f32,
+    /// Between measurements (s).
+    pub time_increment: f32,
+    /// Between scans (s).
+    pub scan_time: f32,
+    /// Smallest valid range (m).
+    pub range_min: f32,
+    /// Largest valid range (m).
+    pub range_max: f32,
+    /// Ranges (m); NaN and infinities mean no return (REP 117).
+    pub ranges: Vec<f32>,
+    /// Intensities, empty when the laser gives none.
+    pub intensities: Vec<f32>,
+}
+
+/// A 3D rigid transform: `geometry_msgs/msg/Transform` or a `Pose`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transform3 {
+    /// Translation (m).
+    pub translation: [f64; 3],
+    /// Rotation as a quaternion `[x, y, z, w]`.
+    pub rotation: [f64; 4],
+}
+
+impl Transform3 {
+    /// The yaw of the rotation (rad), `None` for a zero quaternion.
+    #[must_use]
+    pub fn yaw(&self) -> Option<f64> {
+        let [x, y, z, w] = self.rotation;
+        let n = x * x + y * y + z * z + w * w;
+        (n.is_finite() && n > 0.0)
+            .then(|| (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z)))
+    }
+}
+
+/// `geometry_msgs/msg/TransformStamped`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TransformStampedMsg {
+    /// Stamp and the parent frame.
+    pub header: Header,
+    /// The child frame.
+    pub child_frame_id: String,
+    /// `parent -> child`.
+    pub transform: Transform3,
+}
+
+/// `nav_msgs/msg/Odometry`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OdometryMsg {
+    /// Stamp and the odometry frame (`odom`).
+    pub header: Header,
+    /// The robot's frame (`base_link`).
+    pub child_frame_id: String,
+    /// The pose of the child in the header's frame.
+    pub pose: Transform3,
+    /// Its covariance (row-major 6x6: x, y, z, roll, pitch, yaw).
+    pub pose_covariance: [f64; 36],
+    /// Linear velocity (m/s) in the child frame.
+    pub linear: [f64; 3],
+    /// Angular velocity (rad/s) in the child frame.
+    pub angular: [f64; 3],
+    /// The twist's covariance.
+    pub twist_covariance: [f64; 36],
+}
+
+/// `geometry_msgs/msg/PoseStamped` or `PoseWithCovarianceStamped`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseStampedMsg {
+    /// Stamp and frame.
+    pub header: Header,
+    /// The pose.
+    pub pose: Transform3,
+    /// The covariance of a `PoseWithCovarianceStamped` (row-major 6x6; boxed: large).
+    pub covariance: Option<Box<[f64; 36]>>,
+}
+
+/// One decoded message.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Ros2Message {
+    /// `sensor_msgs/msg/LaserScan`.
+    LaserScan(LaserScanMsg),
+    /// `nav_msgs/msg/Odometry` (boxed: its covariances make it large).
+    Odometry(Box<OdometryMsg>),
+    /// `tf2_msgs/msg/TFMessage` (`/tf`, `/tf_static`).
+    Tf(Vec<TransformStampedMsg>),
+    /// `geometry_msgs/msg/PoseStamped` or `PoseWithCovarianceStamped`.
+    Pose(PoseStampedMsg),
+}
+
+/// The message types [`decode`] reads.
+pub const KNOWN_TYPES: [&str; 5] = [
+    "sensor_msgs/msg/LaserScan",
+    "nav_msgs/msg/Odometry",
+    "tf2_msgs/msg/TFMessage",
+    "geometry_msgs/msg/PoseStamped",
+    "geometry_msgs/msg/PoseWithCovarianceStamped",
+];
+
+/// Decodes a CDR message of type `msgtype` (`pkg/msg/Name`): `Ok(None)` for a type segslam
+/// does not read.
+///
+/// # Errors
+/// A message that does not decode as its type ([`CdrError`] with the byte and the field), or
+/// one with bytes left over after its last field beyond CDR's trailing padding.
+pub fn decode(msgtype: &str, data: &[u8]) -> Result<Option<Ros2Message>, CdrError> {
+    let mut r = CdrReader::new(data)?;
+    let msg = match msgtype {
+        "sensor_msgs/msg/LaserScan" => Ros2Message::LaserScan(laser_scan(&mut r)?),
+        "nav_msgs/msg/Odometry" => Ros2Message::Odometry(Box::new(odometry(&mut r)?)),
+        "tf2_msgs/msg/TFMessage" => {
+            // A TransformStamped takes at least 4 + 4 + 4 + 4 + 56 bytes.
+            Ros2Message::Tf(r.sequence("transforms", 72, transform_stamped)?)
+        }
+        "geometry_msgs/msg/PoseStamped" => {
+            let header = header(&mut r)?;
+            Ros2Message::Pose(PoseStampedMsg {
+                header,
+                pose: pose(&mut r, "pose")?,
+                covariance: None,
+            })
+        }
+        "geometry_msgs/msg/PoseWithCovarianceStamped" => {
+            let header = header(&mut r)?;
+            let pose = pose(&mut r, "pose.pose")?;
+            let covariance = Some(Box::new(r.f64_array::<36>("pose.covariance")?));
+            Ros2Message::Pose(PoseStampedMsg { header, pose, covariance })
+        }
+        _ => return Ok(None),
+    };
+    // Writers pad a message to a multiple of 4 (some to 8): more is not this type.
+    if r.remaining() >= 8 {
+        return Err(CdrError {
+            offset: r.offset(),
+            field: "(end)".into(),
+            why: format!("{} bytes left after the last field of {msgtype}", r.remaining()),
+        });
+    }
+    Ok(Some(msg))
+}
+
+fn time(r: &mut CdrReader<'_>, field: &str) -> Result<Time, CdrError> {
+    let sec = r.i32(field)?;
+    let nanosec = r.u32(field)?;
+    if nanosec >= 1_000_000_000 {
+        return Err(CdrError {
+            offset: r.offset() - 4,
+            field: field.into(),
+            why: format!("nanosec = {nanosec}: expected below 10^9"),
+        });
+    }
+    Ok(Time { sec, nanosec })
+}
+
+fn header(r: &mut CdrReader<'_>) -> Result<Header, CdrError> {
+    let stamp = time(r, "header.stamp")?;
+    let frame_id = r.string("header.frame_id")?;
+    Ok(Header { stamp, frame_id })
+}
+
+fn vector3(r: &mut CdrReader<'_>, field: &str) -> Result<[f64; 3], CdrError> {
+    r.f64_array::<3>(field)
+}
+
+fn pose(r: &mut CdrReader<'_>, field: &str) -> Result<Transform3, CdrError> {
+    let translation = vector3(r, &format!("{field}.position"))?;
+    let rotation = r.f64_array::<4>(&format!("{field}.orientation"))?;
+    Ok(Transform3 { translation, rotation })
+}
+
+fn transform_stamped(r: &mut CdrReader<'_>) -> Result<TransformStampedMsg, CdrError> {
+    let header = header(r)?;
+    let child_frame_id = r.string("child_frame_id")?;
+    let translation = vector3(r, "transform.translation")?;
+    let rotation = r.f64_array::<4>("transform.rotation")?;
+    Ok(TransformStampedMsg {
+        header,
+        child_frame_id,
+        transform: Transform3 { translation, rotation },
+    })
+}
+
+fn laser_scan(r: &mut CdrReader<'_>) -> Result<LaserScanMsg, CdrError> {
+    Ok(LaserScanMsg {
+        header: header(r)?,
+        angle_min: r.f32("angle_min")?,
+        angle_max: r.f32("angle_max")?,
+        angle_increment: r.f32("angle_increment")?,
+        time_increment: r.f32("time_increment")?,
+        scan_time: r.f32("scan_time")?,
+        range_min: r.f32("range_min")?,
+        range_max: r.f32("range_max")?,
+        ranges: r.f32_sequence("ranges")?,
+        intensities: r.f32_sequence("intensities")?,
+    })
+}
+
+fn odometry(r: &mut CdrReader<'_>) -> Result<OdometryMsg, CdrError> {
+    let header = header(r)?;
+    let child_frame_id = r.string("child_frame_id")?;
+    let pose = pose(r, "pose.pose")?;
+    let pose_covariance = r.f64_array::<36>("pose.covariance")?;
+    let linear = vector3(r, "twist.twist.linear")?;
+    let angular = vector3(r, "twist.twist.angular")?;
+    let twist_covariance = r.f64_array::<36>("twist.covariance")?;
+    Ok(OdometryMsg {
+        header,
+        child_frame_id,
+        pose,
+        pose_covariance,
+        linear,
+        angular,
+        twist_covariance,
+    })
+}

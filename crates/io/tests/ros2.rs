@@ -1,0 +1,143 @@
+//! ROS 2 messages against bags written by an independent implementation (the `rosbags` Python
+//! package, `fixtures/ros2/make_bags.py`): every message of the MCAP bag decoded and compared,
+//! field by field, with what the script says it wrote (`expected.json`).
+
+#![cfg(feature = "mcap")]
+#![allow(clippy::unwrap_used, clippy::float_cmp, reason = "test code: exact values are checked")]
+
+use std::path::PathBuf;
+
+use segslam_io::ros2::{Header, Ros2Message, Transform3, decode};
+use serde_json::Value;
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/ros2").join(name)
+}
+
+/// A float of `expected.json`: a number, or `"nan"`, `"inf"`, `"-inf"`.
+fn num(v: &Value) -> f64 {
+    match v {
+        Value::String(s) if s == "nan" => f64::NAN,
+        Value::String(s) if s == "inf" => f64::INFINITY,
+        Value::String(s) if s == "-inf" => f64::NEG_INFINITY,
+        _ => v.as_f64().unwrap_or_else(|| panic!("not a number: {v}")),
+    }
+}
+
+fn same(a: f64, b: f64) -> bool {
+    a == b || (a.is_nan() && b.is_nan())
+}
+
+fn nums(v: &Value) -> Vec<f64> {
+    v.as_array().unwrap().iter().map(num).collect()
+}
+
+fn check_header(h: &Header, f: &Value) {
+    assert_eq!(h.stamp.nanos(), f["stamp_ns"].as_i64().unwrap());
+    assert_eq!(h.frame_id, f["frame_id"].as_str().unwrap());
+}
+
+fn check_pose(p: &Transform3, position: &Value, orientation: &Value) {
+    assert_eq!(p.translation.to_vec(), nums(position));
+    assert_eq!(p.rotation.to_vec(), nums(orientation));
+}
+
+fn check(msg: &Ros2Message, f: &Value) {
+    match msg {
+        Ros2Message::LaserScan(s) => {
+            check_header(&s.header, f);
+            for (got, key) in [
+                (s.angle_min, "angle_min"),
+                (s.angle_max, "angle_max"),
+                (s.angle_increment, "angle_increment"),
+                (s.time_increment, "time_increment"),
+                (s.scan_time, "scan_time"),
+                (s.range_min, "range_min"),
+                (s.range_max, "range_max"),
+            ] {
+                assert_eq!(f64::from(got), num(&f[key]), "{key}");
+            }
+            let (ranges, expected) = (&s.ranges, nums(&f["ranges"]));
+            assert_eq!(ranges.len(), expected.len());
+            assert!(ranges.iter().zip(&expected).all(|(a, b)| same(f64::from(*a), *b)));
+            assert!(ranges.iter().any(|r| r.is_nan()) && ranges.iter().any(|r| r.is_infinite()));
+            let intensities: Vec<f64> = s.intensities.iter().map(|v| f64::from(*v)).collect();
+            assert_eq!(intensities, nums(&f["intensities"]));
+        }
+        Ros2Message::Odometry(o) => {
+            check_header(&o.header, f);
+            assert_eq!(o.child_frame_id, f["child_frame_id"].as_str().unwrap());
+            check_pose(&o.pose, &f["position"], &f["orientation"]);
+            assert_eq!(o.pose_covariance.to_vec(), nums(&f["pose_covariance"]));
+        }
+        Ros2Message::Tf(transforms) => {
+            let expected = f["transforms"].as_array().unwrap();
+            assert_eq!(transforms.len(), expected.len());
+            for (t, e) in transforms.iter().zip(expected) {
+                check_header(&t.header, e);
+                assert_eq!(t.child_frame_id, e["child_frame_id"].as_str().unwrap());
+                check_pose(&t.transform, &e["translation"], &e["rotation"]);
+            }
+        }
+        Ros2Message::Pose(p) => {
+            check_header(&p.header, f);
+            check_pose(&p.pose, &f["position"], &f["orientation"]);
+            assert!(p.covariance.is_none());
+        }
+    }
+}
+
+#[test]
+fn the_independently_written_mcap_bag_decodes_message_by_message() {
+    let dir = fixture("corridor-mcap");
+    let bytes = std::fs::read(dir.join("corridor-mcap.mcap")).unwrap();
+    let expected: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("expected.json")).unwrap()).unwrap();
+    let expected = expected["messages"].as_array().unwrap();
+    let mut n = 0;
+    let mut laser = None;
+    for (m, e) in mcap::MessageStream::new(&bytes).unwrap().zip(expected) {
+        let m = m.unwrap();
+        assert_eq!(m.channel.topic, e["topic"].as_str().unwrap());
+        assert_eq!(m.log_time, e["bag_time_ns"].as_u64().unwrap());
+        assert_eq!(m.channel.message_encoding, "cdr");
+        let schema = m.channel.schema.as_ref().unwrap();
+        assert_eq!(schema.name, e["type"].as_str().unwrap());
+        let msg = decode(&schema.name, &m.data).unwrap().expect("a known type");
+        check(&msg, &e["fields"]);
+        if let Ros2Message::Tf(t) = &msg
+            && m.channel.topic == "/tf_static"
+        {
+            laser = Some(t[0].transform);
+        }
+        n += 1;
+    }
+    assert_eq!(n, expected.len());
+    assert_eq!(n, 121, "1 static TF, 40 odometry, 40 TF, 20 scans, 20 reference poses");
+    // The laser's mounting: 0.12 m ahead, 0.05 m left, turned 0.02 rad.
+    let laser = laser.unwrap();
+    assert_eq!(laser.translation, [0.12, 0.05, 0.0]);
+    assert!((laser.yaw().unwrap() - 0.02).abs() < 1e-15);
+}
+
+#[test]
+fn a_message_decoded_as_another_type_is_an_error_not_garbage() {
+    let dir = fixture("corridor-mcap");
+    let bytes = std::fs::read(dir.join("corridor-mcap.mcap")).unwrap();
+    let scan = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .find(|m| m.channel.topic == "/scan")
+        .unwrap();
+    for other in
+        ["nav_msgs/msg/Odometry", "tf2_msgs/msg/TFMessage", "geometry_msgs/msg/PoseStamped"]
+    {
+        let e = decode(other, &scan.data).unwrap_err();
+        assert!(!e.why.is_empty(), "{other}: {e}");
+    }
+    // Every cut of a scan fails cleanly.
+    for cut in 0..scan.data.len() {
+        assert!(decode("sensor_msgs/msg/LaserScan", &scan.data[..cut]).is_err(), "cut at {cut}");
+    }
+    assert_eq!(decode("std_msgs/msg/String", &scan.data).unwrap(), None);
+}
