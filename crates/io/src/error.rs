@@ -99,6 +99,14 @@ pub enum IoError {
         /// What is wrong.
         why: String,
     },
+    /// A ROS 2 bag (folder or file) that cannot be read.
+    #[error("{}: ROS 2 bag: {why}", path.display())]
+    Bag {
+        /// The bag folder or file.
+        path: PathBuf,
+        /// What is wrong.
+        why: String,
+    },
 }
 
 /// Where and why a line of a text file does not parse.

@@ -7,7 +7,9 @@
 
 use std::path::PathBuf;
 
-use segslam_io::ros2::{Header, Ros2Message, Transform3, decode};
+use segslam_io::ros2::{
+    CdrReader, Endianness, Header, Ros2Bag, Ros2Message, Storage, Transform3, decode,
+};
 use serde_json::Value;
 
 fn fixture(name: &str) -> PathBuf {
@@ -87,37 +89,99 @@ fn check(msg: &Ros2Message, f: &Value) {
     }
 }
 
-#[test]
-fn the_independently_written_mcap_bag_decodes_message_by_message() {
-    let dir = fixture("corridor-mcap");
-    let bytes = std::fs::read(dir.join("corridor-mcap.mcap")).unwrap();
+/// Reads a fixture bag folder and checks every message against `expected.json`; returns the
+/// laser's mounting from `/tf_static` and how many messages were big-endian.
+fn check_bag(name: &str) -> (usize, Transform3, usize, Vec<i64>) {
+    let dir = fixture(name);
+    let bag = Ros2Bag::open(&dir).unwrap();
     let expected: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("expected.json")).unwrap()).unwrap();
     let expected = expected["messages"].as_array().unwrap();
-    let mut n = 0;
+    assert_eq!(bag.messages.len(), expected.len(), "{name}");
     let mut laser = None;
-    for (m, e) in mcap::MessageStream::new(&bytes).unwrap().zip(expected) {
-        let m = m.unwrap();
-        assert_eq!(m.channel.topic, e["topic"].as_str().unwrap());
-        assert_eq!(m.log_time, e["bag_time_ns"].as_u64().unwrap());
-        assert_eq!(m.channel.message_encoding, "cdr");
-        let schema = m.channel.schema.as_ref().unwrap();
-        assert_eq!(schema.name, e["type"].as_str().unwrap());
-        let msg = decode(&schema.name, &m.data).unwrap().expect("a known type");
+    let mut big = 0;
+    let mut scan_times = Vec::new();
+    for (m, e) in bag.messages.iter().zip(expected) {
+        assert_eq!(m.topic, e["topic"].as_str().unwrap());
+        assert_eq!(m.msgtype, e["type"].as_str().unwrap());
+        assert_eq!(m.bag_time_ns, e["bag_time_ns"].as_i64().unwrap());
+        let endianness = CdrReader::new(&m.data).unwrap().endianness();
+        let is_big = endianness == Endianness::Big;
+        assert_eq!(is_big, e["big_endian"].as_bool().unwrap(), "{}", m.topic);
+        big += usize::from(is_big);
+        let msg = decode(&m.msgtype, &m.data).unwrap().expect("a known type");
         check(&msg, &e["fields"]);
-        if let Ros2Message::Tf(t) = &msg
-            && m.channel.topic == "/tf_static"
-        {
-            laser = Some(t[0].transform);
+        match &msg {
+            Ros2Message::Tf(t) if m.topic == "/tf_static" => laser = Some(t[0].transform),
+            Ros2Message::LaserScan(s) => scan_times.push(s.header.stamp.nanos()),
+            _ => {}
         }
-        n += 1;
     }
-    assert_eq!(n, expected.len());
-    assert_eq!(n, 121, "1 static TF, 40 odometry, 40 TF, 20 scans, 20 reference poses");
+    for t in &bag.topics {
+        assert_eq!(t.count, bag.messages.iter().filter(|m| m.topic == t.name).count());
+    }
+    (bag.messages.len(), laser.unwrap(), big, scan_times)
+}
+
+fn check_laser(laser: &Transform3) {
     // The laser's mounting: 0.12 m ahead, 0.05 m left, turned 0.02 rad.
-    let laser = laser.unwrap();
     assert_eq!(laser.translation, [0.12, 0.05, 0.0]);
     assert!((laser.yaw().unwrap() - 0.02).abs() < 1e-15);
+}
+
+#[test]
+fn the_independently_written_mcap_bag_decodes_message_by_message() {
+    let (n, laser, big, times) = check_bag("corridor-mcap");
+    assert_eq!(n, 121, "1 static TF, 40 odometry, 40 TF, 20 scans, 20 reference poses");
+    assert_eq!(big, 0);
+    assert!(times.windows(2).all(|w| w[0] < w[1]));
+    check_laser(&laser);
+    let bag = Ros2Bag::open(fixture("corridor-mcap")).unwrap();
+    assert_eq!(bag.storage, Storage::Mcap);
+    // The single file reads the same as its folder.
+    let file = Ros2Bag::open(fixture("corridor-mcap/corridor-mcap.mcap")).unwrap();
+    assert_eq!(file.messages, bag.messages);
+}
+
+#[test]
+fn the_independently_written_sqlite_bag_decodes_big_endian_and_out_of_order() {
+    let (n, laser, big, times) = check_bag("corridor-sqlite");
+    assert_eq!(n, 61, "1 static TF, 40 TF, 20 scans");
+    assert_eq!(big, 10, "every other scan big-endian");
+    // Scans 7 and 8 were written out of time order.
+    assert!(times[7] > times[8], "{times:?}");
+    check_laser(&laser);
+    let bag = Ros2Bag::open(fixture("corridor-sqlite")).unwrap();
+    assert_eq!(bag.storage, Storage::Sqlite);
+    assert!(bag.topics_of("nav_msgs/msg/Odometry").next().is_none());
+}
+
+#[test]
+fn bags_that_are_not_say_why() {
+    let e = Ros2Bag::open(fixture("no-such-bag")).unwrap_err();
+    assert!(e.to_string().contains("no such bag folder or file"), "{e}");
+    let e = Ros2Bag::open(fixture("make_bags.py")).unwrap_err();
+    assert!(e.to_string().contains("expected a .mcap or .db3 file"), "{e}");
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("ros2-bad-bags");
+    std::fs::create_dir_all(&dir).unwrap();
+    let junk = dir.join("junk.db3");
+    std::fs::write(&junk, b"not a database at all, just text").unwrap();
+    let e = Ros2Bag::open(&junk).unwrap_err();
+    assert!(e.to_string().contains("SQLite"), "{e}");
+    let cut = dir.join("cut.mcap");
+    let bytes = std::fs::read(fixture("corridor-mcap/corridor-mcap.mcap")).unwrap();
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let e = Ros2Bag::open(&cut).unwrap_err();
+    assert!(e.to_string().contains("MCAP"), "{e}");
+    let folder = dir.join("missing-file");
+    std::fs::create_dir_all(&folder).unwrap();
+    std::fs::write(
+        folder.join("metadata.yaml"),
+        "rosbag2_bagfile_information:\n  relative_file_paths:\n  - gone.db3\n",
+    )
+    .unwrap();
+    let e = Ros2Bag::open(&folder).unwrap_err();
+    assert!(e.to_string().contains("names gone.db3"), "{e}");
 }
 
 #[test]

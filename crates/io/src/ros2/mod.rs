@@ -4,13 +4,16 @@
 //! big-endian.
 //!
 //! Checked against bags written by an independent implementation (the `rosbags` Python
-//! package; `fixtures/ros2/make_bags.py`): `crates/io/tests/ros2.rs`. The bag reader (bag
-//! folders, MCAP and `SQLite` storage, topic selection, TF odometry, the laser's mounting) and
-//! the ROS 2 output are still to come (issue 20).
+//! package; `fixtures/ros2/make_bags.py`): `crates/io/tests/ros2.rs`. [`Ros2Bag`] reads bag
+//! folders and single files, MCAP and `SQLite` storage, as raw messages. Still to come
+//! (issue 20): topic selection, odometry from TF, the laser's mounting as a pipeline source,
+//! and the ROS 2 output.
 
+pub mod bag;
 pub mod cdr;
 pub mod msgs;
 
+pub use bag::{BagMessage, Ros2Bag, Storage, TopicInfo};
 pub use cdr::{CdrError, CdrReader, CdrWriter, Endianness};
 pub use msgs::{
     Header, KNOWN_TYPES, LaserScanMsg, OdometryMsg, PoseStampedMsg, Ros2Message, Time, Transform3,
