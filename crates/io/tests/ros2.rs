@@ -205,3 +205,70 @@ fn a_message_decoded_as_another_type_is_an_error_not_garbage() {
     }
     assert_eq!(decode("std_msgs/msg/String", &scan.data).unwrap(), None);
 }
+
+#[test]
+fn both_bags_read_as_the_same_laser_log() {
+    use segslam_geometry::OdometryReading;
+    use segslam_io::ros2::{OdometrySource, Ros2Log, Ros2LogConfig};
+    let config = Ros2LogConfig::default();
+    let mcap =
+        Ros2Log::from_bag(&Ros2Bag::open(fixture("corridor-mcap")).unwrap(), &config).unwrap();
+    let sqlite =
+        Ros2Log::from_bag(&Ros2Bag::open(fixture("corridor-sqlite")).unwrap(), &config).unwrap();
+    println!("mcap: {:?}\nsqlite: {:?}", mcap.notes, sqlite.notes);
+    assert!(mcap.notes.iter().any(|n| n == "odometry from /odom"));
+    assert!(sqlite.notes.iter().any(|n| n == "odometry from /tf (odom -> base_link)"));
+    assert!(sqlite.notes.iter().any(|n| n.contains("1 scans out of time order")));
+    for log in [&mcap, &sqlite] {
+        assert_eq!(log.scans.len(), 20);
+        assert_eq!(log.odometry.len(), 40);
+        assert!(log.scans.windows(2).all(|w| w[0].timestamp < w[1].timestamp));
+        let m = log.robot_from_sensor;
+        assert!(
+            (m.x - 0.12).abs() < 1e-15
+                && (m.y - 0.05).abs() < 1e-15
+                && (m.theta - 0.02).abs() < 1e-15
+        );
+        assert!(log.scans.iter().all(|s| s.robot_from_sensor == m && s.ranges.len() == 181));
+    }
+    // The same drive: the same scans (big-endian or not) and the same odometry, from /odom
+    // in one bag and from TF in the other.
+    assert_eq!(mcap.scans.len(), sqlite.scans.len());
+    for (a, b) in mcap.scans.iter().zip(&sqlite.scans) {
+        assert_eq!(a.timestamp, b.timestamp);
+        assert!(a.ranges.iter().zip(&b.ranges).all(|(x, y)| same(*x, *y)));
+    }
+    let poses = |log: &Ros2Log| -> Vec<(f64, f64, f64, f64)> {
+        log.odometry
+            .iter()
+            .map(|o| match o.reading {
+                OdometryReading::Pose(p) => (o.timestamp, p.x, p.y, p.theta),
+                OdometryReading::Increment(_) => panic!("poses expected"),
+            })
+            .collect()
+    };
+    let (pa, pb) = (poses(&mcap), poses(&sqlite));
+    for (a, b) in pa.iter().zip(&pb) {
+        assert_eq!(a.0, b.0);
+        assert!(
+            (a.1 - b.1).abs() < 1e-12 && (a.2 - b.2).abs() < 1e-12 && (a.3 - b.3).abs() < 1e-12
+        );
+    }
+    assert_eq!(mcap.reference.len(), 20);
+    assert!(sqlite.reference.is_empty());
+    // Odometry from TF asked for on the MCAP bag: the same poses as from /odom.
+    let tf = Ros2LogConfig { odometry: OdometrySource::Tf, ..Ros2LogConfig::default() };
+    let mcap_tf =
+        Ros2Log::from_bag(&Ros2Bag::open(fixture("corridor-mcap")).unwrap(), &tf).unwrap();
+    assert_eq!(poses(&mcap_tf), pa);
+    // Topics that are not there.
+    let named =
+        Ros2LogConfig { scan_topic: Some("/front_scan".into()), ..Ros2LogConfig::default() };
+    let e =
+        Ros2Log::from_bag(&Ros2Bag::open(fixture("corridor-mcap")).unwrap(), &named).unwrap_err();
+    assert!(e.to_string().contains("no sensor_msgs/msg/LaserScan topic /front_scan"), "{e}");
+    let topic = Ros2LogConfig { odometry: OdometrySource::Topic, ..Ros2LogConfig::default() };
+    let e =
+        Ros2Log::from_bag(&Ros2Bag::open(fixture("corridor-sqlite")).unwrap(), &topic).unwrap_err();
+    assert!(e.to_string().contains("no nav_msgs/msg/Odometry topic"), "{e}");
+}

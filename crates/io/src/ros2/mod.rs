@@ -11,10 +11,12 @@
 
 pub mod bag;
 pub mod cdr;
+pub mod log;
 pub mod msgs;
 
 pub use bag::{BagMessage, Ros2Bag, Storage, TopicInfo};
 pub use cdr::{CdrError, CdrReader, CdrWriter, Endianness};
+pub use log::{OdometrySource, Ros2Log, Ros2LogConfig};
 pub use msgs::{
     Header, KNOWN_TYPES, LaserScanMsg, OdometryMsg, PoseStampedMsg, Ros2Message, Time, Transform3,
     TransformStampedMsg, decode,
