@@ -364,6 +364,55 @@ impl Source {
         }
     }
 
+    /// A ROS 2 bag read as a laser log ([`segslam_io::ros2::Ros2Log`]): its scans (each with
+    /// the laser's mounting from `/tf_static`), its odometry poses (from an `Odometry` topic or
+    /// TF) and its reference poses matched to the scans by stamp (within 1 µs), all in time
+    /// order.
+    ///
+    /// # Errors
+    /// [`PipelineError::Source`] for a log without scans; [`PipelineError::Eval`] for a
+    /// non-finite reference pose.
+    pub fn ros2(
+        log: segslam_io::ros2::Ros2Log,
+        name: impl Into<String>,
+    ) -> Result<Self, PipelineError> {
+        let name = name.into();
+        if log.scans.is_empty() {
+            return Err(PipelineError::Source {
+                source_name: name,
+                why: "the bag has no laser scans".into(),
+            });
+        }
+        let info = SourceInfo {
+            name,
+            kind: "ros2".into(),
+            num_scans: Some(log.scans.len()),
+            scan_time_span: span(log.scans.iter().map(|s| s.timestamp)),
+            odometry: if log.odometry.is_empty() {
+                OdometryOrigin::None
+            } else {
+                OdometryOrigin::Messages
+            },
+            reference: None,
+            beam_labels: false,
+            truncated: None,
+        };
+        let mut events: Vec<(f64, u8, SourceEvent)> =
+            log.odometry.into_iter().map(|o| (o.timestamp, 0, SourceEvent::Odometry(o))).collect();
+        events.extend(
+            log.scans
+                .into_iter()
+                .map(|scan| (scan.timestamp, 1, SourceEvent::Scan(SourceScan::laser(scan)))),
+        );
+        events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let source = Self::from_events(info, events.into_iter().map(|(_, _, e)| e).collect());
+        if log.reference.is_empty() {
+            Ok(source)
+        } else {
+            source.with_reference(&log.reference, 1e-6, ReferenceKind::GroundTruth)
+        }
+    }
+
     /// An rb-log of range-bearing point landmarks ([`segslam_io::rblog`]) as ready-made
     /// observations: its readings turned into point observations by the sensor of its `NOISE`
     /// line ([`RangeBearing::observation`], labelled with the true landmark ids), its `ODOM`

@@ -13,6 +13,7 @@ use segslam_io::datasets::{DATASETS, Dataset, data_root};
 use segslam_io::mcap::{McapReadConfig, McapRun};
 use segslam_io::rblog::read_rblog;
 use segslam_io::relations::read_relations;
+use segslam_io::ros2::{Ros2Bag, Ros2Log, Ros2LogConfig};
 use segslam_io::simlog::SimulatedLogPaths;
 use segslam_io::synth::{SyntheticOdometry, SyntheticOdometryConfig};
 use segslam_io::tum::read_tum;
@@ -248,6 +249,25 @@ fn rblog(args: &RunArgs, path: &Path, stem: String, registry: &Registry) -> Resu
     Ok(prepared)
 }
 
+/// A ROS 2 bag (a bag folder, a `.db3` or a ROS 2 `.mcap`) with the real preset: the
+/// `LaserScan` topic, odometry from `/odom` or TF, the laser's mounting from `/tf_static`.
+fn ros2_bag(args: &RunArgs, path: &Path, stem: String, registry: &Registry) -> Result<Prepared> {
+    let bag = Ros2Bag::open(path)?;
+    let log = Ros2Log::from_bag(&bag, &Ros2LogConfig::default())?;
+    let config = base_config(args, RunConfig::real(), registry)?;
+    let mut notes = vec![format!(
+        "{}: ROS 2 bag ({:?} storage), {} messages on {} topics",
+        path.display(),
+        bag.storage,
+        bag.messages.len(),
+        bag.topics.len()
+    )];
+    notes.extend(log.notes.iter().cloned());
+    let mut prepared = Prepared::new(Source::ros2(log, stem)?, config, registry);
+    prepared.notes = notes;
+    Ok(prepared)
+}
+
 fn input(args: &RunArgs, path: &Path, registry: &Registry) -> Result<Prepared> {
     let name = path
         .file_name()
@@ -264,12 +284,19 @@ fn input(args: &RunArgs, path: &Path, registry: &Registry) -> Result<Prepared> {
     if name.ends_with(".rblog") {
         return rblog(args, path, stem, registry);
     }
+    if path.is_dir() || name.ends_with(".db3") {
+        return ros2_bag(args, path, stem.trim_end_matches(".db3").to_string(), registry);
+    }
     if name.ends_with(".mcap") {
         let run = if args.strict {
             McapRun::read(path, McapReadConfig::default())?
         } else {
             McapRun::read_partial(path, McapReadConfig::default())?
         };
+        if run.any_scans().is_empty() && !run.skipped.is_empty() {
+            // No segslam or Foxglove scans: a ROS 2 bag in MCAP storage, if anything.
+            return ros2_bag(args, path, stem, registry);
+        }
         let cut =
             run.truncated.as_ref().map(|t| format!("{}: input cut short, {t}", path.display()));
         let config = base_config(args, RunConfig::real(), registry)?;

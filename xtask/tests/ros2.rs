@@ -1,0 +1,48 @@
+//! `cargo xtask run --input BAG` on the ROS 2 bags written by an independent implementation
+//! (`fixtures/ros2/make_bags.py`, the `rosbags` package): a bag folder, a single `.mcap` and a
+//! single `.db3` are each detected and run; the MCAP bag (odometry from `/odom`) and the
+//! `SQLite` bag (odometry from TF, big-endian and out-of-order scans) give the same trajectory.
+
+#![allow(clippy::unwrap_used, reason = "test code: a failing unwrap is a failing test")]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/ros2").join(name)
+}
+
+fn run(input: &Path, name: &str) -> (String, String) {
+    let out_dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("ros2").join(name);
+    let _ = std::fs::remove_dir_all(&out_dir);
+    let out = Command::new(env!("CARGO_BIN_EXE_xtask"))
+        .args(["run", "--estimator", "ekf", "--quiet", "--no-plots", "--input"])
+        .arg(input)
+        .arg("--out")
+        .arg(&out_dir)
+        .env_remove("RUST_BACKTRACE")
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(out.status.success(), "{said}{}", String::from_utf8_lossy(&out.stderr));
+    (said, std::fs::read_to_string(out_dir.join("trajectory.tum")).unwrap())
+}
+
+#[test]
+fn ros2_bags_run_as_input_and_agree() {
+    let (said, mcap) = run(&fixture("corridor-mcap"), "mcap-folder");
+    assert!(said.contains("ROS 2 bag (Mcap storage), 121 messages on 5 topics"), "{said}");
+    assert!(said.contains("odometry from /odom") && said.contains("reference from /ground_truth"));
+    assert!(said.contains("laser mounting base_link -> laser from /tf_static"), "{said}");
+    assert!(said.contains("scans 20 (20 updates)"), "{said}");
+    let (said, sqlite) = run(&fixture("corridor-sqlite"), "sqlite-folder");
+    assert!(said.contains("ROS 2 bag (Sqlite storage), 61 messages on 3 topics"), "{said}");
+    assert!(said.contains("odometry from /tf (odom -> base_link)"), "{said}");
+    assert!(said.contains("1 scans out of time order in the bag, sorted by stamp"), "{said}");
+    assert_eq!(mcap, sqlite, "the same drive gives the same trajectory");
+    assert_eq!(mcap.lines().count(), 21);
+    let (_, file) = run(&fixture("corridor-mcap/corridor-mcap.mcap"), "mcap-file");
+    assert_eq!(file, mcap);
+    let (_, file) = run(&fixture("corridor-sqlite/corridor-sqlite.db3"), "db3-file");
+    assert_eq!(file, sqlite);
+}
