@@ -19,6 +19,8 @@
 //! - [`worlds`]: the built-in worlds `corridor`, `loop`, `two-loops`, `triangle` and `office`,
 //!   each with a route ([`worlds::builtin`]), and the generated floors `floor-<n>` for cost
 //!   growth ([`worlds::floor`]); [`worlds::by_name`] takes any of these names.
+//! - [`random`]: random drivable worlds from a seed (corridor loops of any angles with rooms,
+//!   corridors, cluttered halls), for soak tests ([`random::random_world`]).
 //! - [`trajectory`]: a route of waypoints turned into ground-truth poses at a fixed rate
 //!   (straight legs, rounded corners, turns on the spot).
 //! - [`odometry`]: odometry messages with random noise from
@@ -61,6 +63,7 @@ mod error;
 pub mod laser;
 pub mod log;
 pub mod odometry;
+pub mod random;
 pub mod rblog;
 pub mod trajectory;
 pub mod world;

@@ -119,7 +119,7 @@ fn arr(v: P) -> [f64; 2] {
 
 /// Which side of a wall (walking from its first point to its second) a room is on.
 #[derive(Clone, Copy)]
-enum Side {
+pub(crate) enum Side {
     Right,
     Left,
 }
@@ -127,21 +127,21 @@ enum Side {
 /// A room off a wall: centred at `t` metres from the wall's first point, `width` along the
 /// wall, `depth` away from it, entered through a door at its centre.
 #[derive(Clone, Copy)]
-struct Room {
-    edge: usize,
-    t: f64,
-    width: f64,
-    depth: f64,
+pub(crate) struct Room {
+    pub(crate) edge: usize,
+    pub(crate) t: f64,
+    pub(crate) width: f64,
+    pub(crate) depth: f64,
 }
 
-fn room(edge: usize, t: f64, width: f64, depth: f64) -> Room {
+pub(crate) fn room(edge: usize, t: f64, width: f64, depth: f64) -> Room {
     Room { edge, t, width, depth }
 }
 
 #[derive(Default)]
-struct Builder {
-    walls: Vec<Vec<[f64; 2]>>,
-    obstacles: Vec<Obstacle>,
+pub(crate) struct Builder {
+    pub(crate) walls: Vec<Vec<[f64; 2]>>,
+    pub(crate) obstacles: Vec<Obstacle>,
 }
 
 impl Builder {
@@ -169,7 +169,7 @@ impl Builder {
     }
 
     /// A closed ring of walls through `vertices` (counter-clockwise), with rooms on `side`.
-    fn ring(&mut self, vertices: &[P], rooms: &[Room], side: Side) {
+    pub(crate) fn ring(&mut self, vertices: &[P], rooms: &[Room], side: Side) {
         let n = vertices.len();
         for e in 0..n {
             let (a, b) = (vertices[e], vertices[(e + 1) % n]);
@@ -199,7 +199,7 @@ impl Builder {
         self.obstacles.push(Obstacle::Pillar { center: arr(c), radius, sides: 16 });
     }
 
-    fn finish(self, name: &str, description: &str, route: &[P]) -> WorldSpec {
+    pub(crate) fn finish(self, name: &str, description: &str, route: &[P]) -> WorldSpec {
         WorldSpec {
             name: name.into(),
             description: description.into(),
@@ -212,7 +212,7 @@ impl Builder {
 
 /// The polygon `vertices` (counter-clockwise) with every edge moved `d` metres to its left
 /// (inwards); negative `d` moves outwards. Vertices are the meeting points of the moved edges.
-fn offset_polygon(vertices: &[P], d: f64) -> Vec<P> {
+pub(crate) fn offset_polygon(vertices: &[P], d: f64) -> Vec<P> {
     let n = vertices.len();
     let line = |e: usize| {
         let (a, b) = (vertices[e], vertices[(e + 1) % n]);
