@@ -83,3 +83,25 @@ pub enum EstimatorError {
     #[error(transparent)]
     Association(#[from] AssociationError),
 }
+
+impl EstimatorError {
+    /// The variant in a few words (`not-positive-definite`, `diverged`, ...): what a batch of
+    /// runs counts its errors by (`cargo xtask soak`).
+    #[must_use]
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::Config { .. } => "config",
+            Self::NonFinite { .. } => "non-finite",
+            Self::NotPositiveDefinite { .. } => "not-positive-definite",
+            Self::UnknownEstimator { .. } => "unknown-estimator",
+            Self::BadConfig { .. } => "bad-config",
+            Self::InvalidMeasurement(_) => "invalid-measurement",
+            Self::UnknownFeature(_) => "unknown-feature",
+            Self::BadHypothesis(_) => "bad-hypothesis",
+            Self::Unsupported { .. } => "unsupported",
+            Self::Diverged { .. } => "diverged",
+            Self::Geometry(_) => "geometry",
+            Self::Association(_) => "association",
+        }
+    }
+}

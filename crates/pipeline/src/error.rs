@@ -81,3 +81,27 @@ impl PipelineError {
         }
     }
 }
+
+impl PipelineError {
+    /// The kind of the error at the bottom of the chain ([`root`](Self::root)), in a few
+    /// words: `estimator/<kind>` ([`EstimatorError::kind`]) for an estimator's error,
+    /// otherwise the variant (`source`, `association`, `config`, ...). What
+    /// [`StopReason::kind`](crate::StopReason::kind) holds and a batch of runs counts its
+    /// errors by.
+    #[must_use]
+    pub fn kind(&self) -> String {
+        match self.root() {
+            Self::Estimator(e) => format!("estimator/{}", e.kind()),
+            Self::Config { .. } => "config".into(),
+            Self::ConfigParse(_) => "config-parse".into(),
+            Self::Source { .. } => "source".into(),
+            Self::Step { .. } => "step".into(),
+            Self::Hook { .. } => "hook".into(),
+            Self::Extraction(_) => "extraction".into(),
+            Self::Association(_) => "association".into(),
+            Self::Io(_) => "io".into(),
+            Self::Sim(_) => "sim".into(),
+            Self::Eval(_) => "eval".into(),
+        }
+    }
+}

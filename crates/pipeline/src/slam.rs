@@ -170,6 +170,10 @@ pub struct StopReason {
     pub timestamp: Option<f64>,
     /// The error, printed.
     pub error: String,
+    /// The error's kind ([`PipelineError::kind`]: `estimator/diverged`, `source`, ...), for
+    /// counting runs by why they stopped.
+    #[serde(default)]
+    pub kind: String,
 }
 
 /// Limits of a run.
@@ -646,6 +650,7 @@ impl Slam {
                             step: self.records.len(),
                             timestamp: Some(step.scan.scan.timestamp),
                             error: e.to_string(),
+                            kind: e.kind(),
                         });
                         break 'run;
                     }
@@ -661,6 +666,7 @@ impl Slam {
                             step: self.records.len(),
                             timestamp: None,
                             error: e.to_string(),
+                            kind: e.kind(),
                         });
                         break;
                     }
@@ -671,6 +677,7 @@ impl Slam {
                         step: self.records.len(),
                         timestamp: None,
                         error: e.to_string(),
+                        kind: e.kind(),
                     });
                     break;
                 }
@@ -702,6 +709,7 @@ impl Slam {
                         step: self.records.len(),
                         timestamp: None,
                         error: format!("estimator finish: {err}"),
+                        kind: format!("estimator/{}", err.kind()),
                     });
                 }
             }
