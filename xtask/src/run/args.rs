@@ -81,6 +81,11 @@ pub(crate) struct RunArgs {
     /// `--sim`, `--world`: odometry with the paper's uncalibrated systematic error (about 6 %).
     #[arg(long)]
     pub(crate) uncalibrated: bool,
+    /// `--sim`, `--world`: the simulated odometry's random noise, its standard deviations
+    /// scaled by K (what the estimator assumes stays the configuration's
+    /// `odometry.noise`).
+    #[arg(long, value_name = "K", default_value_t = 1.0)]
+    pub(crate) noise_scale: f64,
     /// Do not write `run.mcap` (faster batch runs).
     #[arg(long)]
     pub(crate) no_mcap: bool,
@@ -125,6 +130,7 @@ impl RunArgs {
             reference: None,
             beams: 361,
             uncalibrated: false,
+            noise_scale: 1.0,
             no_mcap: false,
             no_plots: false,
             map_every: 20,

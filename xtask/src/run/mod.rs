@@ -41,7 +41,7 @@ mod prepare;
 
 pub(crate) use args::{RunArgs, world_name};
 pub(crate) use outputs::{Finished, Outputs, execute, execute_with};
-pub(crate) use prepare::{base_config, load_world_file, prepare};
+pub(crate) use prepare::{base_config, load_world_file, prepare, scaled_noise};
 
 use std::fmt::Write as _;
 use std::io::Write;

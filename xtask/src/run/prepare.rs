@@ -8,6 +8,7 @@ use anyhow::{Context, Result, bail};
 use nalgebra::Vector2;
 use segslam_association::AssociatorConfig;
 use segslam_eval::Relation;
+use segslam_geometry::OdometryNoise;
 use segslam_io::carmen::{CarmenConfig, CarmenLog};
 use segslam_io::datasets::{DATASETS, Dataset, data_root};
 use segslam_io::mcap::{McapReadConfig, McapRun};
@@ -108,7 +109,25 @@ fn sim_log_config(args: &RunArgs) -> Result<(LogConfig, u64)> {
     log_config.laser = LaserConfig::preset(args.beams).with_context(|| {
         format!("no laser preset with {} beams (choose 180, 361 or 720)", args.beams)
     })?;
+    let k = args.noise_scale;
+    if !(k.is_finite() && k > 0.0) {
+        bail!("--noise-scale {k}: the odometry noise scale must be finite and positive");
+    }
+    log_config.odometry.noise = scaled_noise(&log_config.odometry.noise, k);
     Ok((log_config, seed))
+}
+
+/// `noise` with its standard deviations (the proportional parts) scaled by `k`; the floor
+/// is kept. What `--noise-scale` does to the simulated odometry and `cargo xtask soak` to
+/// both the simulation and the estimator's model.
+pub(crate) fn scaled_noise(noise: &OdometryNoise, k: f64) -> OdometryNoise {
+    OdometryNoise {
+        distance_fraction: noise.distance_fraction * k,
+        lateral_fraction: noise.lateral_fraction * k,
+        heading_per_meter: noise.heading_per_meter * k,
+        heading_fraction: noise.heading_fraction * k,
+        floor: noise.floor,
+    }
 }
 
 /// Simulates `world` along its route and prepares the run on it; `what` names the world in
