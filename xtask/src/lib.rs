@@ -32,5 +32,6 @@ mod report;
 mod reproduce;
 mod run;
 mod sim;
+mod soak;
 
 pub use cli::run_cli;
