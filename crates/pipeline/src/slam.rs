@@ -199,6 +199,10 @@ pub struct StopReason {
     pub timestamp: Option<f64>,
     /// The error, printed.
     pub error: String,
+    /// The error's kind ([`PipelineError::kind`]: `estimator/diverged`, `source`, ...;
+    /// `hook` and `requested` for those stops), for counting runs by why they stopped.
+    #[serde(default)]
+    pub error_kind: String,
 }
 
 /// Limits of a run.
@@ -677,8 +681,8 @@ impl Slam {
         let mut stopped = None;
         let mut source = source;
         let mut ended = false;
-        let stop = |kind, step, timestamp, error: String| {
-            Some(StopReason { kind, step, timestamp, error })
+        let stop = |kind, step, timestamp, error: String, error_kind: String| {
+            Some(StopReason { kind, step, timestamp, error, error_kind })
         };
         'run: while self.records.len() < limit {
             while let Some(step) = ready.pop_front() {
@@ -687,7 +691,8 @@ impl Slam {
                 }
                 let t = Some(step.scan.scan.timestamp);
                 if let Some(why) = hooks.iter().find_map(|h| h.stop_requested()) {
-                    stopped = stop(StopKind::Requested, self.records.len(), t, why);
+                    stopped =
+                        stop(StopKind::Requested, self.records.len(), t, why, "requested".into());
                     break 'run;
                 }
                 self.count_non_finite(&step);
@@ -696,11 +701,13 @@ impl Slam {
                     Err(e @ PipelineError::Hook { .. }) => {
                         // The step itself is recorded; the hook's output ends with the step
                         // before.
-                        stopped = stop(StopKind::Hook, self.records.len() - 1, t, e.to_string());
+                        let (step, error) = (self.records.len() - 1, e.to_string());
+                        stopped = stop(StopKind::Hook, step, t, error, e.kind());
                         break 'run;
                     }
                     Err(e) => {
-                        stopped = stop(StopKind::Step, self.records.len(), t, e.to_string());
+                        stopped =
+                            stop(StopKind::Step, self.records.len(), t, e.to_string(), e.kind());
                         break 'run;
                     }
                 }
@@ -716,13 +723,15 @@ impl Slam {
                             self.records.len(),
                             Some(o.timestamp),
                             e.to_string(),
+                            e.kind(),
                         );
                         break;
                     }
                 }
                 Some(Ok(SourceEvent::Scan(s))) => integrator.push_scan(s, &mut ready),
                 Some(Err(e)) => {
-                    stopped = stop(StopKind::Source, self.records.len(), None, e.to_string());
+                    stopped =
+                        stop(StopKind::Source, self.records.len(), None, e.to_string(), e.kind());
                     break;
                 }
                 None => {
@@ -740,14 +749,15 @@ impl Slam {
                     for hook in hooks.iter_mut() {
                         if let Err(why) = hook.on_finish(&view) {
                             let error = format!("hook `{}` at the finish: {why}", hook.name());
-                            stopped = stop(StopKind::Hook, last_step, None, error);
+                            stopped = stop(StopKind::Hook, last_step, None, error, "hook".into());
                             break;
                         }
                     }
                 }
                 Err(err) => {
-                    let error = format!("estimator finish: {err}");
-                    stopped = stop(StopKind::Finish, self.records.len(), None, error);
+                    let (error, kind) =
+                        (format!("estimator finish: {err}"), format!("estimator/{}", err.kind()));
+                    stopped = stop(StopKind::Finish, self.records.len(), None, error, kind);
                 }
             }
         }

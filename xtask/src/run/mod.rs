@@ -41,7 +41,7 @@ mod prepare;
 
 pub(crate) use args::{RunArgs, world_name};
 pub(crate) use outputs::{Finished, Outputs, execute, execute_with, install_interrupt_handler};
-pub(crate) use prepare::{base_config, load_world_file, prepare};
+pub(crate) use prepare::{base_config, load_world_file, prepare, scaled_noise};
 
 use std::fmt::Write as _;
 use std::io::Write;
@@ -203,7 +203,6 @@ pub(crate) fn run(args: &RunArgs, registry: &Registry) -> Result<()> {
     let out = args.out.clone().unwrap_or_else(|| {
         default_out(&prepared.source.info().name, &prepared.config, prepared.seed)
     });
-    install_interrupt_handler()?;
     let finished = execute(prepared, Outputs::from_args(args), &out)?;
     print_summary(&finished);
     let _ = std::io::stdout().flush();
