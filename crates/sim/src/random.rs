@@ -152,11 +152,11 @@ pub fn shorten_route(spec: &WorldSpec, length: f64) -> Result<WorldSpec, SimErro
     if !(length.is_finite() && length > 0.0) {
         return Err(SimError::Config { what: "route length", value: length, range: "(0, ∞)" });
     }
-    let mut route = Vec::new();
+    let mut route: Vec<[f64; 2]> = Vec::new();
     let mut travelled = 0.0;
-    for (k, w) in spec.route.iter().enumerate() {
+    for w in &spec.route {
         let here = v(*w);
-        if let Some(last) = spec.route.get(k.wrapping_sub(1)).map(|q| v(*q)) {
+        if let Some(last) = route.last().map(|q| v(*q)) {
             let leg = (here - last).norm();
             if travelled + leg >= length {
                 let cut = last + (here - last) * ((length - travelled) / leg);

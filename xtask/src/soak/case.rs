@@ -184,40 +184,45 @@ type SetupError = (&'static str, anyhow::Error);
 /// go through their file formats and back, so that the run sees exactly what
 /// `cargo xtask run --world FILE --config FILE` reads.
 pub(crate) fn setup(case: &Case, registry: &Registry) -> Result<Setup, SetupError> {
-    let world = (|| {
-        let world = random_world(case.seed)?;
-        let length = case.steps as f64 * METRES_PER_SCAN + 5.0;
-        let spec = shorten_route(world.spec(), length)?;
-        let world_json = World::new(spec)?.to_json_string();
-        let world = World::from_world_file("world.json", &world_json, &RouteCheck::standard())?;
-        anyhow::Ok((world, world_json))
-    })()
-    .map_err(|e| ("world", e))?;
-    let (world, world_json) = world;
-    let mut log_config = LogConfig::standard(case.seed);
-    let log = (|| {
-        log_config.laser = LaserConfig::preset(case.beams)
-            .with_context(|| format!("no laser preset of {} beams", case.beams))?;
-        log_config.odometry.noise = scaled_noise(&log_config.odometry.noise, case.noise_scale);
-        anyhow::Ok(())
-    })();
-    log.map_err(|e| ("simulation", e))?;
-    let config = (|| {
-        let mut config = RunConfig::simulator();
-        config.estimator = if registry.contains(config.estimator.kind()) {
-            registry.with_kind(&config.estimator, &case.estimator)?
-        } else {
-            registry.config(&case.estimator)?
-        };
-        config.association = AssociatorConfig::from_name(&case.assoc)?;
-        config.odometry.noise = scaled_noise(&config.odometry.noise, case.noise_scale);
-        let text = config.to_toml()?;
-        let config = RunConfig::from_toml_with(&text, registry)?;
-        anyhow::Ok((config, text))
-    })()
-    .map_err(|e| ("config", e))?;
-    let (config, config_toml) = config;
+    let (world, world_json) = world(case).map_err(|e| ("world", e))?;
+    let log_config = log_config(case).map_err(|e| ("simulation", e))?;
+    let (config, config_toml) = config(case, registry).map_err(|e| ("config", e))?;
     Ok(Setup { world_json, config_toml, config, log_config, world })
+}
+
+/// The case's random world with its route cut to the case's length, and its world file.
+fn world(case: &Case) -> anyhow::Result<(World, String)> {
+    let world = random_world(case.seed)?;
+    let length = case.steps as f64 * METRES_PER_SCAN + 5.0;
+    let spec = shorten_route(world.spec(), length)?;
+    let world_json = World::new(spec)?.to_json_string();
+    let world = World::from_world_file("world.json", &world_json, &RouteCheck::standard())?;
+    Ok((world, world_json))
+}
+
+/// The simulation: `cargo xtask run`'s for `--seed`, `--beams` and `--noise-scale`.
+fn log_config(case: &Case) -> anyhow::Result<LogConfig> {
+    let mut log_config = LogConfig::standard(case.seed);
+    log_config.laser = LaserConfig::preset(case.beams)
+        .with_context(|| format!("no laser preset of {} beams", case.beams))?;
+    log_config.odometry.noise = scaled_noise(&log_config.odometry.noise, case.noise_scale);
+    Ok(log_config)
+}
+
+/// The `simulator` preset with the case's estimator (the preset's EKF parameters kept, as
+/// `--estimator` does), association and noise model, read back from its TOML.
+fn config(case: &Case, registry: &Registry) -> anyhow::Result<(RunConfig, String)> {
+    let mut config = RunConfig::simulator();
+    config.estimator = if registry.contains(config.estimator.kind()) {
+        registry.with_kind(&config.estimator, &case.estimator)?
+    } else {
+        registry.config(&case.estimator)?
+    };
+    config.association = AssociatorConfig::from_name(&case.assoc)?;
+    config.odometry.noise = scaled_noise(&config.odometry.noise, case.noise_scale);
+    let text = config.to_toml()?;
+    let config = RunConfig::from_toml_with(&text, registry)?;
+    Ok((config, text))
 }
 
 /// Simulates and runs a set-up case for at most `max_scans` scans.

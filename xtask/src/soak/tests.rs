@@ -206,7 +206,7 @@ fn a_panicking_estimator_is_caught_shrunk_written_and_reproduced_by_the_command(
         let mut args = run.args;
         args.quiet = true;
         let replay = catch_unwind(AssertUnwindSafe(|| crate::run::run(&args, &registry)));
-        let payload = replay.err().expect("the command panics");
+        let payload = replay.expect_err("the command panics");
         let message = payload.downcast_ref::<String>().cloned().unwrap_or_default();
         assert_eq!(message, format!("bomb: prediction {}", FUSE + 1));
     }
