@@ -244,7 +244,11 @@ fn run_setup(
 pub(crate) fn classify(result: &RunResult) -> Outcome {
     if let Some(stop) = &result.stopped {
         return Outcome::Stopped {
-            kind: if stop.error_kind.is_empty() { "unknown".into() } else { stop.error_kind.clone() },
+            kind: if stop.error_kind.is_empty() {
+                "unknown".into()
+            } else {
+                stop.error_kind.clone()
+            },
             step: stop.step,
             error: stop.error.clone(),
         };
