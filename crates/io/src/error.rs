@@ -73,6 +73,17 @@ pub enum IoError {
         /// What is wrong with it.
         why: String,
     },
+    /// A document that parses but holds an invalid value (e.g. a map segment whose
+    /// covariance is not positive semi-definite).
+    #[error("{}: invalid {what}: {why}", file.display())]
+    Invalid {
+        /// The file (or a label for an in-memory buffer).
+        file: PathBuf,
+        /// What is invalid.
+        what: String,
+        /// Why.
+        why: String,
+    },
     /// Data that cannot be written in the requested format.
     #[error("cannot write {what}: {why}")]
     Unwritable {

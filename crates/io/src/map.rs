@@ -199,7 +199,7 @@ impl MapSnapshot {
     ///
     /// # Errors
     /// [`IoError::Json`] for bad JSON, [`IoError::NoData`] for another format,
-    /// [`IoError::Unwritable`] for an invalid segment or covariance.
+    /// [`IoError::Invalid`] (naming `label`) for an invalid segment or covariance.
     pub fn from_json(text: &str, label: &Path) -> Result<Self, IoError> {
         let doc: MapDoc = serde_json::from_str(text)
             .map_err(|source| IoError::Json { file: label.to_path_buf(), source })?;
@@ -217,14 +217,19 @@ impl MapSnapshot {
             .into_iter()
             .map(|s| {
                 let frame = Pose2::new(s.frame.x, s.frame.y, s.frame.theta);
-                let segment = Segment::new(frame, s.extent[0], s.extent[1]).map_err(|e| {
-                    IoError::Unwritable {
-                        what: format!("map segment {}", s.id),
-                        why: e.to_string(),
-                    }
-                })?;
+                let invalid = |why: String| IoError::Invalid {
+                    file: label.to_path_buf(),
+                    what: format!("map segment {}", s.id),
+                    why,
+                };
+                let segment = Segment::new(frame, s.extent[0], s.extent[1])
+                    .map_err(|e| invalid(e.to_string()))?;
                 let c = s.covariance;
-                MapSegment::new(s.id, segment, Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1]))
+                let covariance = Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1]);
+                MapSegment::new(s.id, segment, covariance).map_err(|e| match e {
+                    IoError::Unwritable { why, .. } => invalid(why),
+                    other => other,
+                })
             })
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Self { timestamp: doc.timestamp, segments })

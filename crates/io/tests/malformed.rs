@@ -336,3 +336,149 @@ proptest! {
         check_no_panic(bytes);
     }
 }
+
+// Tiny files claiming huge counts or lengths: refused from the claim, before anything is
+// allocated from it (docs/robustness.md, "Malformed inputs").
+
+/// A CARMEN line whose beam count is far beyond the tokens on it.
+#[test]
+fn tiny_carmen_line_claiming_a_huge_beam_count() {
+    let e = error_of("FLASER 18446744073709551615 1.0 0 0 0 0 0 0 1 h 1\n");
+    let (line, record, field, expected) = parse_error(&e);
+    assert_eq!((line, record, field), (1, "FLASER", "num_readings"));
+    assert!(expected.starts_with("at most"), "{expected}");
+}
+
+/// An MCAP file of 17 bytes whose first record claims 200 MB: the limit derived from the
+/// file's size refuses it (before the fix the reader zero-filled a 200 MB buffer and then
+/// reported the end of the file).
+#[cfg(feature = "mcap")]
+#[test]
+fn tiny_mcap_claiming_a_huge_record() {
+    use segslam_io::mcap::{McapReadConfig, McapRun, McapSource};
+    let mut bytes = b"\x89MCAP0\r\n".to_vec();
+    bytes.push(0x01); // a header record
+    bytes.extend_from_slice(&200_000_000u64.to_le_bytes());
+    let e = McapRun::from_bytes(bytes.clone(), "tiny.mcap", McapReadConfig::default()).unwrap_err();
+    let msg = e.to_string();
+    assert!(msg.contains("tiny.mcap") && msg.contains("exceeds limit"), "{msg}");
+    // The same through a file.
+    let dir = std::env::temp_dir().join(format!("segslam-malformed-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("tiny.mcap");
+    std::fs::write(&path, &bytes).unwrap();
+    let e = McapRun::read(&path, McapReadConfig::default()).unwrap_err();
+    assert!(e.to_string().contains("exceeds limit"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+    // A reader of unknown size keeps the configured limit (here lowered to 1 MiB).
+    let config = McapReadConfig { record_length_limit: 1 << 20, ..McapReadConfig::default() };
+    let source = McapSource::from_reader(std::io::Cursor::new(bytes), "tiny.mcap", config);
+    let e = McapRun::collect(source.unwrap()).unwrap_err();
+    assert!(e.to_string().contains("exceeds limit"), "{e}");
+}
+
+/// A chunk inside a tiny MCAP file claiming a huge uncompressed record.
+#[cfg(feature = "mcap")]
+#[test]
+fn tiny_mcap_chunk_claiming_a_huge_record() {
+    use segslam_io::mcap::{McapReadConfig, McapRun};
+    let mut chunk = Vec::new();
+    chunk.extend_from_slice(&0u64.to_le_bytes()); // start time
+    chunk.extend_from_slice(&0u64.to_le_bytes()); // end time
+    chunk.extend_from_slice(&u64::MAX.to_le_bytes()); // uncompressed size
+    chunk.extend_from_slice(&0u32.to_le_bytes()); // uncompressed CRC
+    chunk.extend_from_slice(&0u32.to_le_bytes()); // compression "" (none)
+    let records = {
+        let mut r = vec![0x05]; // a message record
+        r.extend_from_slice(&100_000_000u64.to_le_bytes());
+        r
+    };
+    chunk.extend_from_slice(&(records.len() as u64).to_le_bytes()); // compressed size
+    chunk.extend_from_slice(&records);
+    let mut bytes = b"\x89MCAP0\r\n".to_vec();
+    bytes.push(0x06); // a chunk
+    bytes.extend_from_slice(&(chunk.len() as u64).to_le_bytes());
+    bytes.extend_from_slice(&chunk);
+    let e = McapRun::from_bytes(bytes, "chunk.mcap", McapReadConfig::default()).unwrap_err();
+    assert!(e.to_string().contains("exceeds limit"), "{e}");
+}
+
+/// The text readers have no counts or lengths to trust: a line is bounded by its reader's
+/// line limit, and step numbers must count up from 0.
+#[test]
+fn tiny_text_files_claiming_huge_sizes() {
+    use segslam_io::{rblog, relations, tum};
+    let label = Path::new("tiny");
+    // A step number far ahead of the steps read.
+    let e = rblog::read_rblog_from("STEP 0\nSTEP 99999999999999\n".as_bytes(), label).unwrap_err();
+    assert_eq!((e.line(), e.field()), (Some(2), Some("k")));
+    // A line without an end (a binary file, or a stream without newlines) stops at the limit.
+    let long = vec![b'1'; 64 << 10];
+    for e in [
+        rblog::read_rblog_from(long.as_slice(), label).unwrap_err(),
+        relations::read_relations_from(long.as_slice(), label).unwrap_err(),
+        tum::read_tum_from(long.as_slice(), label).unwrap_err(),
+    ] {
+        assert_eq!(e.field(), Some("line"), "{e}");
+        assert!(e.to_string().contains("at most 4096 bytes"), "{e}");
+    }
+    // A map document claiming a huge version or a huge id is just a number.
+    let e = segslam_io::map::MapSnapshot::from_json(
+        r#"{"format": "segslam-map", "version": 4294967295, "timestamp": 0,
+            "covariance_of": "", "segments": []}"#,
+        label,
+    )
+    .unwrap_err();
+    assert!(matches!(e, IoError::NoData { .. }), "{e}");
+}
+
+/// An invalid segment in a map document is an error of that document (it named no file and
+/// said "cannot write" before).
+#[test]
+fn a_map_document_with_an_invalid_covariance_names_the_file() {
+    let text = r#"{"format": "segslam-map", "version": 1, "timestamp": 0, "covariance_of": "",
+        "segments": [{"id": 4, "frame": {"x": 0, "y": 0, "theta": 0}, "extent": [0, 1],
+                      "covariance": [[1, 0], [0, -1]]}]}"#;
+    let e = segslam_io::map::MapSnapshot::from_json(text, Path::new("m.json")).unwrap_err();
+    assert!(matches!(e, IoError::Invalid { .. }), "{e:?}");
+    assert!(e.to_string().starts_with("m.json: invalid map segment 4: covariance"), "{e}");
+}
+
+/// A 41-byte MCAP file whose schema record's name claims 4 GiB: refused from the record's
+/// size (the mcap crate's parser reserved the claimed length in full; found by fuzzing,
+/// `fuzz/regressions/mcap/`).
+#[cfg(feature = "mcap")]
+#[test]
+fn tiny_mcap_schema_claiming_a_huge_name() {
+    use segslam_io::mcap::{McapReadConfig, McapRun};
+    let mut body = 1u16.to_le_bytes().to_vec(); // schema id
+    body.extend_from_slice(&u32::MAX.to_le_bytes()); // name length: 4 GiB
+    body.extend_from_slice(b"x");
+    let mut bytes = b"\x89MCAP0\r\n".to_vec();
+    bytes.push(0x03); // a schema record
+    bytes.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    bytes.extend_from_slice(&body);
+    let e = McapRun::from_bytes(bytes, "schema.mcap", McapReadConfig::default()).unwrap_err();
+    assert!(matches!(e, IoError::Invalid { .. }), "{e:?}");
+    let msg = e.to_string();
+    assert!(
+        msg.starts_with("schema.mcap: invalid MCAP record: schema name: 4294967295 bytes"),
+        "{msg}"
+    );
+    // A channel whose metadata entry claims more than the map holds.
+    let mut body = 1u16.to_le_bytes().to_vec(); // channel id
+    body.extend_from_slice(&0u16.to_le_bytes()); // no schema
+    for s in ["/t", "json"] {
+        body.extend_from_slice(&(s.len() as u32).to_le_bytes());
+        body.extend_from_slice(s.as_bytes());
+    }
+    body.extend_from_slice(&8u32.to_le_bytes()); // metadata: 8 bytes
+    body.extend_from_slice(&3_000_000_000u32.to_le_bytes()); // a key claiming 3 GB
+    body.extend_from_slice(&0u32.to_le_bytes());
+    let mut bytes = b"\x89MCAP0\r\n".to_vec();
+    bytes.push(0x04); // a channel record
+    bytes.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    bytes.extend_from_slice(&body);
+    let e = McapRun::from_bytes(bytes, "channel.mcap", McapReadConfig::default()).unwrap_err();
+    assert!(e.to_string().contains("channel metadata key: 3000000000 bytes claimed"), "{e}");
+}

@@ -36,16 +36,19 @@
 //!
 //! The writer is `recorder` ([`RunRecorder`] and its configuration), with the JSON it writes
 //! built by `foxglove`; the reader is `reader` ([`McapSource`] and the [`McapItem`]s it
-//! decodes) and `run` ([`McapRun`], a whole file in memory); [`schema`] holds the JSON
+//! decodes, from the messages `linear` reads) and `run` ([`McapRun`], a whole file in memory); [`schema`] holds the JSON
 //! schemas.
 
 pub mod schema;
 
 mod foxglove;
+mod linear;
 mod reader;
 mod recorder;
 mod run;
 
-pub use self::reader::{McapItem, McapReadConfig, McapSource, PoseRecord, ScanOrigin};
+pub use self::reader::{
+    MAX_EXPANSION, McapItem, McapReadConfig, McapSource, PoseRecord, ScanOrigin,
+};
 pub use self::recorder::{FrameNames, McapCompression, RecorderConfig, RunRecorder};
 pub use self::run::McapRun;

@@ -15,6 +15,27 @@ use crate::IoError;
 use crate::map::MapSnapshot;
 use crate::tum::quaternion_to_yaw;
 
+/// How much larger than the whole input a record may be when the input's size is known: a
+/// record outside a chunk is never larger than the file, and one inside a compressed chunk
+/// is at most this many times larger (lz4's ratio is below 255; zstd on segslam's JSON
+/// messages stays far below it).
+pub const MAX_EXPANSION: u64 = 1024;
+
+/// The floor of the size-derived record limit (bytes), so that a small valid file is never
+/// refused for its size.
+const MIN_SIZE_LIMIT: u64 = 1 << 20;
+
+/// The record limit for an input of `size` bytes (if known) under the configured `limit`.
+fn effective_record_limit(limit: usize, size: Option<u64>) -> usize {
+    match size {
+        None => limit,
+        Some(n) => {
+            let by_size = n.saturating_mul(MAX_EXPANSION).max(MIN_SIZE_LIMIT);
+            usize::try_from(by_size).map_or(limit, |b| b.min(limit))
+        }
+    }
+}
+
 /// How MCAP input is read.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct McapReadConfig {
@@ -23,7 +44,10 @@ pub struct McapReadConfig {
     /// `range_max` of scans from `foxglove.LaserScan` channels (m).
     pub range_max: f64,
     /// Largest record accepted (bytes): a corrupt length cannot make the reader allocate
-    /// more.
+    /// more. When the input's size is known ([`McapSource::open`],
+    /// [`McapSource::from_bytes`]), the limit is also at most
+    /// `max(1 MiB, MAX_EXPANSION × size)` ([`MAX_EXPANSION`]), so that a small file cannot
+    /// ask for a large buffer.
     pub record_length_limit: usize,
 }
 
@@ -126,7 +150,7 @@ pub enum McapItem {
 /// Streams decoded messages from an MCAP file, in file order (memory bounded by the largest
 /// chunk).
 pub struct McapSource {
-    messages: ::mcap::io::MessageReader<Box<dyn Read + Send>>,
+    messages: super::linear::Messages,
     label: PathBuf,
     config: McapReadConfig,
     failed: bool,
@@ -152,10 +176,13 @@ impl McapSource {
             action: "open for reading",
             source,
         })?;
-        Self::from_reader(BufReader::new(file), path, config)
+        let size = file.metadata().ok().map(|m| m.len());
+        Self::with_size(BufReader::new(file), path, config, size)
     }
 
-    /// Reads from any reader, naming it `label` in errors.
+    /// Reads from any reader, naming it `label` in errors. The input's size is unknown, so
+    /// records are limited by [`McapReadConfig::record_length_limit`] alone; prefer
+    /// [`McapSource::from_bytes`] for input already in memory.
     ///
     /// # Errors
     /// [`IoError::Config`] for a bad configuration.
@@ -164,13 +191,39 @@ impl McapSource {
         label: impl Into<PathBuf>,
         config: McapReadConfig,
     ) -> Result<Self, IoError> {
+        Self::with_size(reader, label, config, None)
+    }
+
+    /// Reads an MCAP file held in memory, naming it `label` in errors; records are limited
+    /// by the input's size as well as by the configuration (see
+    /// [`McapReadConfig::record_length_limit`]).
+    ///
+    /// # Errors
+    /// [`IoError::Config`] for a bad configuration.
+    pub fn from_bytes(
+        bytes: Vec<u8>,
+        label: impl Into<PathBuf>,
+        config: McapReadConfig,
+    ) -> Result<Self, IoError> {
+        let size = u64::try_from(bytes.len()).ok();
+        Self::with_size(std::io::Cursor::new(bytes), label, config, size)
+    }
+
+    fn with_size(
+        reader: impl Read + Send + 'static,
+        label: impl Into<PathBuf>,
+        config: McapReadConfig,
+        size: Option<u64>,
+    ) -> Result<Self, IoError> {
         config.validate()?;
-        let options = ::mcap::sans_io::LinearReaderOptions::default()
-            .with_record_length_limit(config.record_length_limit);
+        let limit = effective_record_limit(config.record_length_limit, size);
+        let options =
+            ::mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(limit);
         let boxed: Box<dyn Read + Send> = Box::new(reader);
+        let label = label.into();
         Ok(Self {
-            messages: ::mcap::io::MessageReader::new_with_options(boxed, options),
-            label: label.into(),
+            messages: super::linear::Messages::new(boxed, options, label.clone()),
+            label,
             config,
             failed: false,
         })
@@ -378,9 +431,9 @@ impl Iterator for McapSource {
         }
         let m = match self.messages.next()? {
             Ok(m) => m,
-            Err(source) => {
+            Err(e) => {
                 self.failed = true;
-                return Some(Err(IoError::Mcap { file: self.label.clone(), source }));
+                return Some(Err(e));
             }
         };
         let item = self.decode(&m);

@@ -40,6 +40,18 @@ impl McapRun {
         Self::collect(McapSource::open(path, config)?)
     }
 
+    /// Reads every message of an MCAP file held in memory ([`McapSource::from_bytes`]).
+    ///
+    /// # Errors
+    /// As [`McapRun::read`].
+    pub fn from_bytes(
+        bytes: Vec<u8>,
+        label: impl Into<std::path::PathBuf>,
+        config: McapReadConfig,
+    ) -> Result<Self, IoError> {
+        Self::collect(McapSource::from_bytes(bytes, label, config)?)
+    }
+
     /// Reads every message of a source.
     ///
     /// # Errors
