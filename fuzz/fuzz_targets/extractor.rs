@@ -1,0 +1,7 @@
+//! Fuzz target `extractor`: the property is in `segslam_fuzz_checks::extractor` (see that crate's docs).
+
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    let _ = segslam_fuzz_checks::extractor(data);
+});

@@ -1,0 +1,7 @@
+//! Fuzz target `map_json`: the property is in `segslam_fuzz_checks::map_json` (see that crate's docs).
+
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    let _ = segslam_fuzz_checks::map_json(data);
+});

@@ -1,0 +1,7 @@
+//! Fuzz target `rblog`: the property is in `segslam_fuzz_checks::rblog` (see that crate's docs).
+
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    let _ = segslam_fuzz_checks::rblog(data);
+});
