@@ -9,7 +9,9 @@ use clap::builder::{PossibleValue, PossibleValuesParser};
 use clap::{Arg, CommandFactory, FromArgMatches, Parser, Subcommand};
 use segslam_estimators::Registry;
 
-use crate::{compare, demo, estimators, eval, experiments, matrix, rbsim, reproduce, run, sim};
+use crate::{
+    compare, demo, estimators, eval, experiments, fuzz, matrix, rbsim, reproduce, run, sim,
+};
 
 /// segslam's task runner.
 #[derive(Debug, Parser)]
@@ -46,6 +48,9 @@ enum Task {
     /// The benchmark matrix: estimators x worlds x datasets x seeds, one JSON per cell, and
     /// its report (Table 1, consistency, accuracy, loops, Fig. 17, cost growth).
     Matrix(matrix::MatrixArgs),
+    /// Every cargo-fuzz target (nightly, libFuzzer) for `--seconds` each: executions and
+    /// crashes per target.
+    Fuzz(fuzz::FuzzArgs),
 }
 
 /// Every task with whether it is built yet and, if not, the issue that builds it.
@@ -60,6 +65,7 @@ const TASKS: &[(&str, Option<&str>)] = &[
     ("experiment", None),
     ("compare", None),
     ("matrix", None),
+    ("fuzz", None),
 ];
 
 fn list_tasks() {
@@ -119,6 +125,7 @@ where
         Some(Task::Experiment(args)) => experiments::run(&args, &registry),
         Some(Task::Compare(args)) => compare::run(&args),
         Some(Task::Matrix(args)) => matrix::run(&args, &registry),
+        Some(Task::Fuzz(args)) => fuzz::run(&args),
     }
 }
 

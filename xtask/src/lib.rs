@@ -24,6 +24,7 @@ mod demo;
 mod estimators;
 mod eval;
 mod experiments;
+mod fuzz;
 mod mapplot;
 mod matrix;
 mod plot;
