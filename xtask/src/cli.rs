@@ -10,7 +10,7 @@ use clap::{Arg, CommandFactory, FromArgMatches, Parser, Subcommand};
 use segslam_estimators::Registry;
 
 use crate::{
-    compare, demo, estimators, eval, experiments, matrix, rbsim, reproduce, run, sim, soak,
+    compare, demo, estimators, eval, experiments, fuzz, matrix, rbsim, reproduce, run, sim, soak,
 };
 
 /// segslam's task runner.
@@ -51,6 +51,9 @@ enum Task {
     /// Many short runs on random worlds with random settings, every estimator with NN and
     /// JCBB: counts clean ends and errors by kind, shrinks and writes out the failures.
     Soak(soak::SoakArgs),
+    /// Every cargo-fuzz target (nightly, libFuzzer) for `--seconds` each: executions and
+    /// crashes per target.
+    Fuzz(fuzz::FuzzArgs),
 }
 
 /// Every task with whether it is built yet and, if not, the issue that builds it.
@@ -66,6 +69,7 @@ const TASKS: &[(&str, Option<&str>)] = &[
     ("compare", None),
     ("matrix", None),
     ("soak", None),
+    ("fuzz", None),
 ];
 
 fn list_tasks() {
@@ -130,6 +134,7 @@ where
         Some(Task::Compare(args)) => compare::run(&args),
         Some(Task::Matrix(args)) => matrix::run(&args, &registry),
         Some(Task::Soak(args)) => soak::run(&args, &registry),
+        Some(Task::Fuzz(args)) => fuzz::run(&args),
     }
 }
 
