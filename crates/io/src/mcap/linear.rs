@@ -21,7 +21,7 @@ use ::mcap::{Channel, McapError, Message, Schema};
 use crate::IoError;
 
 /// Streams the messages of an MCAP file.
-pub(super) struct Messages {
+pub(crate) struct Messages {
     source: Box<dyn Read + Send>,
     reader: LinearReader,
     schemas: HashMap<u16, Arc<Schema<'static>>>,

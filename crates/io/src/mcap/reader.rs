@@ -229,6 +229,15 @@ impl McapSource {
         })
     }
 
+    /// The raw messages of an MCAP file in file order, every length checked as for
+    /// [`McapSource::open`] (for readers of other message encodings: ROS 2 bags).
+    pub(crate) fn raw_messages(
+        path: &Path,
+        config: &McapReadConfig,
+    ) -> Result<super::linear::Messages, IoError> {
+        Ok(Self::open(path, *config)?.messages)
+    }
+
     fn decode(&self, m: &::mcap::Message<'_>) -> Result<McapItem, IoError> {
         let topic = m.channel.topic.clone();
         let schema = m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();

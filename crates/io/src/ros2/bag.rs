@@ -198,15 +198,11 @@ fn relative_file_paths(text: &str) -> Vec<String> {
 
 #[cfg(feature = "mcap")]
 fn read_mcap(file: &Path, out: &mut Vec<BagMessage>) -> Result<(), IoError> {
-    let bytes = std::fs::read(file).map_err(|source| IoError::File {
-        file: file.to_path_buf(),
-        action: "read",
-        source,
-    })?;
-    let stream = ::mcap::MessageStream::new(&bytes)
-        .map_err(|source| IoError::Mcap { file: file.to_path_buf(), source })?;
-    for m in stream {
-        let m = m.map_err(|source| IoError::Mcap { file: file.to_path_buf(), source })?;
+    // The checked reader of segslam's MCAP input: every record length and length prefix
+    // checked against the file before anything is allocated.
+    let config = crate::mcap::McapReadConfig::default();
+    for m in crate::mcap::McapSource::raw_messages(file, &config)? {
+        let m = m?;
         let msgtype = m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
         if m.channel.message_encoding != "cdr" {
             return Err(bag_error(
