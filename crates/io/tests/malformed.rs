@@ -164,13 +164,7 @@ fn nan_and_infinite_ranges_are_invalid_beams_counted_not_errors() {
 
 #[test]
 fn a_partial_load_keeps_the_records_before_a_cut_or_a_bad_line() {
-    let mut text = String::new();
-    for _ in 0..400 {
-        text.push_str(ODOM);
-        text.push('\n');
-        text.push_str(FLASER);
-        text.push('\n');
-    }
+    let text = odom_flaser_log(400);
     let file_order = CarmenConfig { order: RecordOrder::File, ..CarmenConfig::default() };
     let load = |bytes: Vec<u8>, strict: bool| {
         let r = CarmenReader::from_reader(std::io::Cursor::new(bytes), "p.clf", file_order.clone())
@@ -257,6 +251,11 @@ fn binary_file() {
     assert_eq!(parse_error(&e).2, "line");
 }
 
+/// `n` pairs of an ODOM and a FLASER line.
+fn odom_flaser_log(n: usize) -> String {
+    format!("{ODOM}\n{FLASER}\n").repeat(n)
+}
+
 fn gzip(bytes: &[u8]) -> Vec<u8> {
     let mut enc = GzEncoder::new(Vec::new(), Compression::default());
     enc.write_all(bytes).unwrap();
@@ -265,13 +264,7 @@ fn gzip(bytes: &[u8]) -> Vec<u8> {
 
 #[test]
 fn gzip_reads_and_a_cut_gzip_is_a_read_error() {
-    let mut text = String::new();
-    for _ in 0..400 {
-        text.push_str(ODOM);
-        text.push('\n');
-        text.push_str(FLASER);
-        text.push('\n');
-    }
+    let text = odom_flaser_log(400);
     let gz = gzip(text.as_bytes());
     let (plain, e1) = read(&text);
     let (unzipped, e2) = read_bytes(gz.clone(), CarmenConfig::default());
