@@ -71,13 +71,11 @@ pub struct Transform3 {
 }
 
 impl Transform3 {
-    /// The yaw of the rotation (rad), `None` for a zero quaternion.
+    /// The yaw of the rotation (rad, the quaternion normalised first), `None` for a zero or
+    /// non-finite quaternion.
     #[must_use]
     pub fn yaw(&self) -> Option<f64> {
-        let [x, y, z, w] = self.rotation;
-        let n = x * x + y * y + z * z + w * w;
-        (n.is_finite() && n > 0.0)
-            .then(|| (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z)))
+        crate::tum::quaternion_to_yaw(self.rotation)
     }
 }
 
