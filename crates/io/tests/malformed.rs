@@ -462,25 +462,40 @@ fn tiny_mcap_claiming_a_huge_record() {
 #[test]
 fn tiny_mcap_chunk_claiming_a_huge_record() {
     use segslam_io::mcap::{McapReadConfig, McapRun};
-    let mut chunk = Vec::new();
-    chunk.extend_from_slice(&0u64.to_le_bytes()); // start time
-    chunk.extend_from_slice(&0u64.to_le_bytes()); // end time
-    chunk.extend_from_slice(&u64::MAX.to_le_bytes()); // uncompressed size
-    chunk.extend_from_slice(&0u32.to_le_bytes()); // uncompressed CRC
-    chunk.extend_from_slice(&0u32.to_le_bytes()); // compression "" (none)
     let records = {
         let mut r = vec![0x05]; // a message record
         r.extend_from_slice(&100_000_000u64.to_le_bytes());
         r
     };
-    chunk.extend_from_slice(&(records.len() as u64).to_le_bytes()); // compressed size
-    chunk.extend_from_slice(&records);
-    let mut bytes = b"\x89MCAP0\r\n".to_vec();
-    bytes.push(0x06); // a chunk
-    bytes.extend_from_slice(&(chunk.len() as u64).to_le_bytes());
-    bytes.extend_from_slice(&chunk);
-    let e = McapRun::from_bytes(bytes, "chunk.mcap", McapReadConfig::default()).unwrap_err();
-    assert!(e.to_string().contains("exceeds limit"), "{e}");
+    let file = |uncompressed: u64, crc: u32| {
+        let mut chunk = Vec::new();
+        chunk.extend_from_slice(&0u64.to_le_bytes()); // start time
+        chunk.extend_from_slice(&0u64.to_le_bytes()); // end time
+        chunk.extend_from_slice(&uncompressed.to_le_bytes()); // uncompressed size
+        chunk.extend_from_slice(&crc.to_le_bytes()); // uncompressed CRC
+        chunk.extend_from_slice(&0u32.to_le_bytes()); // compression "" (none)
+        chunk.extend_from_slice(&(records.len() as u64).to_le_bytes()); // compressed size
+        chunk.extend_from_slice(&records);
+        let mut bytes = b"\x89MCAP0\r\n".to_vec();
+        bytes.push(0x06); // a chunk
+        bytes.extend_from_slice(&(chunk.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(&chunk);
+        bytes
+    };
+    let read = |bytes| McapRun::from_bytes(bytes, "chunk.mcap", McapReadConfig::default());
+    // The declared uncompressed size is over the record limit.
+    let e = read(file(u64::MAX, 0)).unwrap_err().to_string();
+    assert!(e.contains("chunk.mcap") && e.contains("over the record limit"), "{e}");
+    // The chunk's size is right, but its record claims 100 MB of the 9 bytes (the mcap
+    // crate's own chunk loop overflowed here: fuzz/regressions/mcap/).
+    let e = read(file(records.len() as u64, 0)).unwrap_err().to_string();
+    assert!(e.contains("claims 100000000 bytes, 0 left in the chunk"), "{e}");
+    // A CRC that does not match the records.
+    let e = read(file(records.len() as u64, 0xdead_beef)).unwrap_err().to_string();
+    assert!(e.contains("CRC") && e.contains("0xdeadbeef saved"), "{e}");
+    // A size that does not match the records.
+    let e = read(file(records.len() as u64 + 1, 0)).unwrap_err().to_string();
+    assert!(e.contains("9 bytes of records, 10 declared"), "{e}");
 }
 
 /// The text readers have no counts or lengths to trust: a line is bounded by its reader's

@@ -217,12 +217,10 @@ impl McapSource {
     ) -> Result<Self, IoError> {
         config.validate()?;
         let limit = effective_record_limit(config.record_length_limit, size);
-        let options =
-            ::mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(limit);
         let boxed: Box<dyn Read + Send> = Box::new(reader);
         let label = label.into();
         Ok(Self {
-            messages: super::linear::Messages::new(boxed, options, label.clone()),
+            messages: super::linear::Messages::new(boxed, limit, label.clone()),
             label,
             config,
             failed: false,
