@@ -4,6 +4,7 @@
 //! ```text
 //! cargo xtask fuzz --seconds 600                 # every target, 10 minutes each
 //! cargo xtask fuzz --seconds 5 --targets tum,mcap
+//! cargo xtask fuzz --seconds 1800 --runs 10000000 --jobs 2   # the campaign of docs/robustness.md
 //! ```
 //!
 //! Each target runs on its working corpus `fuzz/corpus/<target>/` (grown by libFuzzer, not
@@ -28,6 +29,13 @@ pub(crate) struct FuzzArgs {
     /// Seconds per target (libFuzzer's `-max_total_time`).
     #[arg(long, default_value_t = 60)]
     pub(crate) seconds: u64,
+    /// Stop a target after this many executions if that comes before `--seconds`
+    /// (libFuzzer's `-runs`).
+    #[arg(long)]
+    pub(crate) runs: Option<u64>,
+    /// How many targets run at once (each on one core).
+    #[arg(long, default_value_t = 1)]
+    pub(crate) jobs: usize,
     /// Only these targets (comma-separated; default: all).
     #[arg(long, value_delimiter = ',')]
     pub(crate) targets: Vec<String>,
@@ -67,6 +75,8 @@ const INPUT_TIMEOUT_S: u32 = 10;
 struct TargetRun {
     target: String,
     seconds_asked: u64,
+    /// `--runs`, if given.
+    runs_asked: Option<u64>,
     seconds_taken: f64,
     /// `stat::number_of_executed_units` (or the `Done N runs` line).
     executions: Option<u64>,
@@ -176,7 +186,11 @@ pub(crate) fn run(args: &FuzzArgs) -> Result<()> {
     let out_dir = workspace_target("fuzz");
     std::fs::create_dir_all(&out_dir)?;
     let sanitizer = args.sanitizer.name();
-    println!("{version}; sanitizer {sanitizer}; {} s per target", args.seconds);
+    let runs = args.runs.map_or(String::new(), |n| format!(" or {n} executions"));
+    println!(
+        "{version}; sanitizer {sanitizer}; {} s{runs} per target, {} at once",
+        args.seconds, args.jobs
+    );
 
     let start = Instant::now();
     // One build of every target, so that the runs below only run.
@@ -190,58 +204,33 @@ pub(crate) fn run(args: &FuzzArgs) -> Result<()> {
     let build_seconds = start.elapsed().as_secs_f64();
     println!("built in {build_seconds:.0} s");
 
+    if args.jobs == 0 {
+        bail!("--jobs must be at least 1");
+    }
+    // Each worker takes the next target not yet taken; the results keep the targets' order.
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: std::sync::Mutex<Vec<Option<Result<TargetRun>>>> =
+        std::sync::Mutex::new((0..chosen.len()).map(|_| None).collect());
+    std::thread::scope(|scope| {
+        for _ in 0..args.jobs.min(chosen.len()) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(t) = chosen.get(i) else { break };
+                    let run = run_target(&root, &fuzz, &out_dir, t, args, sanitizer);
+                    if let Ok(r) = &run {
+                        print_run(r);
+                    }
+                    if let Ok(mut all) = results.lock() {
+                        all[i] = Some(run);
+                    }
+                }
+            });
+        }
+    });
     let mut runs = Vec::new();
-    for t in &chosen {
-        let corpus = fuzz.join("corpus").join(t);
-        std::fs::create_dir_all(&corpus)?;
-        let log_path = out_dir.join(format!("{t}.log"));
-        let log_file = std::fs::File::create(&log_path)
-            .with_context(|| format!("creating {}", log_path.display()))?;
-        let mut cmd = cargo_fuzz(&root);
-        cmd.args(["run", "--sanitizer", sanitizer, t]).arg(&corpus);
-        for extra in ["seeds", "regressions"] {
-            let dir = fuzz.join(extra).join(t);
-            if dir.is_dir() {
-                cmd.arg(dir);
-            }
-        }
-        cmd.arg("--")
-            .arg(format!("-max_total_time={}", args.seconds))
-            .arg("-print_final_stats=1")
-            .arg(format!("-malloc_limit_mb={MALLOC_LIMIT_MB}"))
-            .arg(format!("-timeout={INPUT_TIMEOUT_S}"))
-            .stdin(Stdio::null())
-            .stdout(log_file.try_clone()?)
-            .stderr(log_file);
-        let t0 = Instant::now();
-        let status = cmd.status().with_context(|| format!("running fuzz target {t}"))?;
-        let seconds_taken = t0.elapsed().as_secs_f64();
-        let log = std::fs::read_to_string(&log_path).unwrap_or_default();
-        let (executions, artifact, reason) = parse_log(&log);
-        let crashed = !status.success();
-        let run = TargetRun {
-            target: t.clone(),
-            seconds_asked: args.seconds,
-            seconds_taken,
-            executions,
-            crashed,
-            artifact,
-            reason: if crashed { reason } else { None },
-            log: log_path,
-        };
-        let execs = run.executions.map_or("?".to_string(), |n| n.to_string());
-        match (&run.crashed, &run.artifact) {
-            (false, _) => {
-                println!("{t:<12} {execs:>12} executions in {seconds_taken:5.0} s: no crash")
-            }
-            (true, a) => println!(
-                "{t:<12} {execs:>12} executions in {seconds_taken:5.0} s: CRASH ({}; input {}; log {})",
-                run.reason.as_deref().unwrap_or("see the log"),
-                a.as_ref().map_or("none written".into(), |p| p.display().to_string()),
-                run.log.display()
-            ),
-        }
-        runs.push(run);
+    for run in results.into_inner().map_err(|_| anyhow::anyhow!("a fuzz worker panicked"))? {
+        runs.push(run.context("a fuzz target was not run")??);
     }
     let summary = Summary {
         provenance: provenance("cargo xtask fuzz"),
@@ -261,6 +250,73 @@ pub(crate) fn run(args: &FuzzArgs) -> Result<()> {
         bail!("no execution count in the log of {} ({})", r.target, r.log.display());
     }
     Ok(())
+}
+
+/// Runs one target for `args.seconds` (or `args.runs` executions) and reads its log.
+fn run_target(
+    root: &Path,
+    fuzz: &Path,
+    out_dir: &Path,
+    t: &str,
+    args: &FuzzArgs,
+    sanitizer: &str,
+) -> Result<TargetRun> {
+    let corpus = fuzz.join("corpus").join(t);
+    std::fs::create_dir_all(&corpus)?;
+    let log_path = out_dir.join(format!("{t}.log"));
+    let log_file = std::fs::File::create(&log_path)
+        .with_context(|| format!("creating {}", log_path.display()))?;
+    let mut cmd = cargo_fuzz(root);
+    cmd.args(["run", "--sanitizer", sanitizer, t]).arg(&corpus);
+    for extra in ["seeds", "regressions"] {
+        let dir = fuzz.join(extra).join(t);
+        if dir.is_dir() {
+            cmd.arg(dir);
+        }
+    }
+    cmd.arg("--")
+        .arg(format!("-max_total_time={}", args.seconds))
+        .arg("-print_final_stats=1")
+        .arg(format!("-malloc_limit_mb={MALLOC_LIMIT_MB}"))
+        .arg(format!("-timeout={INPUT_TIMEOUT_S}"));
+    if let Some(runs) = args.runs {
+        cmd.arg(format!("-runs={runs}"));
+    }
+    cmd.stdin(Stdio::null()).stdout(log_file.try_clone()?).stderr(log_file);
+    let t0 = Instant::now();
+    let status = cmd.status().with_context(|| format!("running fuzz target {t}"))?;
+    let seconds_taken = t0.elapsed().as_secs_f64();
+    let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+    let (executions, artifact, reason) = parse_log(&log);
+    let crashed = !status.success();
+    Ok(TargetRun {
+        target: t.to_string(),
+        seconds_asked: args.seconds,
+        runs_asked: args.runs,
+        seconds_taken,
+        executions,
+        crashed,
+        artifact,
+        reason: if crashed { reason } else { None },
+        log: log_path,
+    })
+}
+
+/// One line per target run.
+fn print_run(run: &TargetRun) {
+    let t = &run.target;
+    let seconds_taken = run.seconds_taken;
+    let execs = run.executions.map_or("?".to_string(), |n| n.to_string());
+    if run.crashed {
+        println!(
+            "{t:<12} {execs:>12} executions in {seconds_taken:5.0} s: CRASH ({}; input {}; log {})",
+            run.reason.as_deref().unwrap_or("see the log"),
+            run.artifact.as_ref().map_or("none written".into(), |p| p.display().to_string()),
+            run.log.display()
+        );
+    } else {
+        println!("{t:<12} {execs:>12} executions in {seconds_taken:5.0} s: no crash");
+    }
 }
 
 #[cfg(test)]
