@@ -34,7 +34,30 @@ pub fn quaternion_to_yaw(q: [f64; 4]) -> Option<f64> {
         return None;
     }
     let [x, y, z, w] = q.map(|v| v / n);
-    Some((2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z)))
+    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    Some(exact_yaw(yaw, q).unwrap_or(yaw))
+}
+
+/// Of the angles within 8 ulps of `yaw` whose [`yaw_to_quaternion`] is `q` bit for bit, the
+/// one with the shortest decimal digits (the nearest to `yaw` among those): a quaternion
+/// that [`yaw_to_quaternion`] wrote (a TUM file, a ROS 2 bag of segslam's) gives back the
+/// angle it was written from whenever that angle is the only one with its quaternion or the
+/// shortest in decimals (a logged `-0.002458`), not one a few ulps off. Between 0.5 and 1 rad
+/// neighbouring angles can share a quaternion; then a full-precision angle may come back one
+/// ulp off, with the same quaternion. `None` when no angle near `yaw` gives `q`.
+fn exact_yaw(yaw: f64, q: [f64; 4]) -> Option<f64> {
+    let bits = |a: [f64; 4]| a.map(f64::to_bits);
+    let target = bits(q);
+    let hits = |t: f64| bits(yaw_to_quaternion(t)) == target;
+    let mut candidates = vec![yaw];
+    let (mut up, mut down) = (yaw, yaw);
+    for _ in 0..8 {
+        up = up.next_up();
+        down = down.next_down();
+        candidates.extend([up, down]);
+    }
+    // In order of distance from yaw: the first of the shortest wins.
+    candidates.into_iter().filter(|t| hits(*t)).min_by_key(|t| t.to_string().len())
 }
 
 /// Reads a TUM trajectory (plain or gzip).
@@ -151,8 +174,33 @@ mod tests {
                 (a.pose.x.to_bits(), a.pose.y.to_bits()),
                 (b.pose.x.to_bits(), b.pose.y.to_bits())
             );
-            assert!(segslam_geometry::angle_diff(a.pose.theta, b.pose.theta).abs() < 1e-14);
+            assert_eq!(a.pose.theta.to_bits(), b.pose.theta.to_bits(), "{}", a.pose.theta);
         }
+    }
+
+    #[test]
+    fn every_yaw_comes_back_from_its_quaternion_bit_for_bit() {
+        // Logged angles (six decimals, as CARMEN writes them) come back bit for bit; any
+        // angle comes back with the same quaternion, within 2 ulps.
+        let mut missed = 0;
+        for i in 0..200_000 {
+            let t = -PI + (f64::from(i) + 0.5) * (2.0 * PI / 200_000.0);
+            let logged: f64 = format!("{t:.6}").parse().unwrap();
+            for theta in [logged, logged * 1e-3] {
+                let back = quaternion_to_yaw(yaw_to_quaternion(theta)).unwrap();
+                if back.to_bits() != theta.to_bits() {
+                    missed += 1;
+                }
+            }
+            let back = quaternion_to_yaw(yaw_to_quaternion(t)).unwrap();
+            let bits = |q: [f64; 4]| q.map(f64::to_bits);
+            assert_eq!(bits(yaw_to_quaternion(back)), bits(yaw_to_quaternion(t)), "{t}");
+            assert!((back - t).abs() <= 2.0 * (t.next_up() - t).abs(), "{t} -> {back}");
+        }
+        assert_eq!(missed, 0);
+        // A quaternion no yaw writes (not unit) is read by the formula alone.
+        let yaw = quaternion_to_yaw([0.0, 0.0, 0.3, 0.9]).unwrap();
+        assert!((yaw - 2.0 * 0.3f64.atan2(0.9)).abs() < 1e-15);
     }
 
     #[test]
