@@ -302,6 +302,15 @@ fn ranges(f: &mut Fields<'_>, n: usize) -> Result<(Vec<f64>, u64), IoError> {
     Ok((r, non_finite))
 }
 
+/// The laser's place on the robot from the two poses of a laser line, `⊖odometry ⊕ laser`,
+/// computed as `Rᵀ(laser − odometry)` so that equal poses (a laser at the robot's origin, as
+/// in most logs) give exactly zero, not a rounding residue of 1e-18 m that differs from line
+/// to line.
+fn mounting(odometry: &Pose2, laser: &Pose2) -> Pose2 {
+    let t = odometry.inverse_transform_point(&laser.translation());
+    Pose2::new(t.x, t.y, segslam_geometry::wrap_angle(laser.theta - odometry.theta))
+}
+
 #[allow(clippy::too_many_arguments)] // reason: the fields of one scan line
 fn make_scan(
     f: &Fields<'_>,
@@ -363,7 +372,7 @@ fn parse_flaser(
     let angles = (0..n).map(|i| start + i as f64 * res).collect();
     let robot_from_sensor = match (kind, config.front_laser_offset) {
         (LaserKind::Front, Some(offset)) => offset,
-        _ => odometry_pose.between(&laser_pose),
+        _ => mounting(&odometry_pose, &laser_pose),
     };
     make_scan(
         f,
@@ -416,7 +425,7 @@ fn parse_robotlaser(
     let logger_timestamp = f.f64("logger_timestamp")?;
     f.end()?;
     let angles = (0..n).map(|i| start_angle + i as f64 * resolution).collect();
-    let robot_from_sensor = odometry_pose.between(&laser_pose);
+    let robot_from_sensor = mounting(&odometry_pose, &laser_pose);
     make_scan(
         f,
         line,
