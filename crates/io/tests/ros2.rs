@@ -86,6 +86,7 @@ fn check(msg: &Ros2Message, f: &Value) {
             check_pose(&p.pose, &f["position"], &f["orientation"]);
             assert!(p.covariance.is_none());
         }
+        other => panic!("the fixtures hold no {other:?}"),
     }
 }
 

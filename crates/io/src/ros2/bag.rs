@@ -40,6 +40,9 @@ pub struct TopicInfo {
     pub msgtype: String,
     /// Its messages in the bag.
     pub count: usize,
+    /// Its MCAP channel metadata (`offered_qos_profiles`, and segslam's own keys such as
+    /// [`super::log::EXACT_SCAN_LAYOUTS`]); empty for `SQLite` storage.
+    pub metadata: std::collections::BTreeMap<String, String>,
 }
 
 /// A whole bag in memory.
@@ -81,9 +84,10 @@ impl Ros2Bag {
             return Err(bag_error(path, "a bag mixes MCAP and SQLite files"));
         }
         let mut messages = Vec::new();
+        let mut metadata = std::collections::BTreeMap::new();
         for (file, storage) in &files {
             match storage {
-                Storage::Mcap => read_mcap(file, &mut messages)?,
+                Storage::Mcap => read_mcap(file, &mut messages, &mut metadata)?,
                 Storage::Sqlite => read_sqlite(file, &mut messages)?,
             }
         }
@@ -101,6 +105,7 @@ impl Ros2Bag {
                     name: m.topic.clone(),
                     msgtype: m.msgtype.clone(),
                     count: 1,
+                    metadata: metadata.get(&m.topic).cloned().unwrap_or_default(),
                 }),
             }
         }
@@ -196,8 +201,15 @@ fn relative_file_paths(text: &str) -> Vec<String> {
     out
 }
 
+/// Channel metadata by topic.
+type TopicMetadata = std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>;
+
 #[cfg(feature = "mcap")]
-fn read_mcap(file: &Path, out: &mut Vec<BagMessage>) -> Result<(), IoError> {
+fn read_mcap(
+    file: &Path,
+    out: &mut Vec<BagMessage>,
+    metadata: &mut TopicMetadata,
+) -> Result<(), IoError> {
     // The checked reader of segslam's MCAP input: every record length and length prefix
     // checked against the file before anything is allocated.
     let config = crate::mcap::McapReadConfig::default();
@@ -212,6 +224,9 @@ fn read_mcap(file: &Path, out: &mut Vec<BagMessage>) -> Result<(), IoError> {
                     m.channel.topic, m.channel.message_encoding
                 ),
             ));
+        }
+        if !metadata.contains_key(&m.channel.topic) {
+            metadata.insert(m.channel.topic.clone(), m.channel.metadata.clone());
         }
         let bag_time_ns = i64::try_from(m.log_time).map_err(|_| {
             bag_error(
@@ -230,7 +245,11 @@ fn read_mcap(file: &Path, out: &mut Vec<BagMessage>) -> Result<(), IoError> {
 }
 
 #[cfg(not(feature = "mcap"))]
-fn read_mcap(file: &Path, _out: &mut Vec<BagMessage>) -> Result<(), IoError> {
+fn read_mcap(
+    file: &Path,
+    _out: &mut Vec<BagMessage>,
+    _metadata: &mut TopicMetadata,
+) -> Result<(), IoError> {
     Err(bag_error(file, "MCAP storage needs segslam-io's `mcap` feature"))
 }
 

@@ -213,6 +213,15 @@ impl<'a> CdrReader<'a> {
             .map_err(|e| self.error(field, format!("not UTF-8: {e}")))
     }
 
+    /// A `sequence<uint8>`.
+    ///
+    /// # Errors
+    /// The message ends, or the count asks for more than is left.
+    pub fn u8_sequence(&mut self, field: &str) -> Result<Vec<u8>, CdrError> {
+        let n = self.count(field, 1)?;
+        Ok(self.take(n, 1, field)?.to_vec())
+    }
+
     /// A `sequence<float32>`.
     ///
     /// # Errors
@@ -285,6 +294,22 @@ impl CdrWriter {
     /// A `uint8`.
     pub fn u8(&mut self, v: u8) {
         self.data.push(v);
+    }
+
+    /// A `bool`.
+    pub fn bool(&mut self, v: bool) {
+        self.data.push(u8::from(v));
+    }
+
+    /// A `sequence<uint8>`.
+    pub fn u8_sequence(&mut self, v: &[u8]) {
+        self.u32(u32::try_from(v.len()).unwrap_or(u32::MAX));
+        self.data.extend_from_slice(v);
+    }
+
+    /// A count of a sequence whose elements the caller writes next.
+    pub fn count(&mut self, n: usize) {
+        self.u32(u32::try_from(n).unwrap_or(u32::MAX));
     }
 
     /// An `int32`.

@@ -13,6 +13,41 @@ use super::bag::Ros2Bag;
 use super::msgs::{Ros2Message, Transform3, decode};
 use crate::IoError;
 
+/// The MCAP channel metadata key under which segslam's bag writer keeps the exact `f64`
+/// beam layouts of a `LaserScan` topic (a JSON list of [`ExactLayout`]): `LaserScan` holds
+/// its angles and range limits as `float32`, which cannot hold a CARMEN layout
+/// (`−fov/2 + i·res` in `f64`). A scan uses a layout only when its beam count matches and
+/// each of its `float32` fields is that layout's value rounded to `float32`, so a bag whose
+/// scans another tool changed is read from its messages alone. Other readers ignore the key.
+pub const EXACT_SCAN_LAYOUTS: &str = "segslam/exact_scan_layouts";
+
+/// The exact beam layout of scans of a topic (see [`EXACT_SCAN_LAYOUTS`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ExactLayout {
+    /// Beams per scan.
+    pub beams: usize,
+    /// The first beam's angle (rad): beam `i` at `angle_min + i · angle_increment`.
+    pub angle_min: f64,
+    /// Between beams (rad).
+    pub angle_increment: f64,
+    /// Smallest valid range (m).
+    pub range_min: f64,
+    /// Largest valid range (m).
+    pub range_max: f64,
+}
+
+impl ExactLayout {
+    /// Whether a message's fields are this layout's rounded to `float32`.
+    fn matches(&self, s: &super::msgs::LaserScanMsg) -> bool {
+        let same = |exact: f64, narrow: f32| (exact as f32).to_bits() == narrow.to_bits();
+        self.beams == s.ranges.len()
+            && same(self.angle_min, s.angle_min)
+            && same(self.angle_increment, s.angle_increment)
+            && same(self.range_min, s.range_min)
+            && same(self.range_max, s.range_max)
+    }
+}
+
 /// Where the odometry comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -73,6 +108,17 @@ pub struct Ros2Log {
     pub robot_from_sensor: Pose2,
     /// The topics used and what was assumed, in words.
     pub notes: Vec<String>,
+}
+
+/// A `float32` field as the `f64` of its shortest decimal digits (what it prints as): a
+/// range of a CARMEN log (at most seven significant digits) written into a bag reads back
+/// bit for bit, where widening the bits would add a tail of binary noise (`2.87` would read
+/// `2.869999885559082`). Not finite values stay as they are.
+fn widen(x: f32) -> f64 {
+    if !x.is_finite() {
+        return f64::from(x);
+    }
+    x.to_string().parse().unwrap_or(f64::from(x))
 }
 
 fn frame(f: &str) -> &str {
@@ -205,17 +251,41 @@ impl Ros2Log {
                 Pose2::IDENTITY
             }
         };
+        let layouts: Vec<ExactLayout> = bag
+            .topics
+            .iter()
+            .find(|t| t.name == scan_topic)
+            .and_then(|t| t.metadata.get(EXACT_SCAN_LAYOUTS))
+            .map(|text| {
+                serde_json::from_str(text).map_err(|e| {
+                    bad(format!("{scan_topic}: channel metadata {EXACT_SCAN_LAYOUTS}: {e}"))
+                })
+            })
+            .transpose()?
+            .unwrap_or_default();
+        let mut exact = 0;
         let mut scans = raw_scans
             .iter()
             .map(|s| {
-                let ranges = s.ranges.iter().map(|r| f64::from(*r)).collect();
+                let ranges = s.ranges.iter().map(|r| widen(*r)).collect();
+                let layout =
+                    layouts.iter().find(|l| l.matches(s)).copied().unwrap_or(ExactLayout {
+                        beams: s.ranges.len(),
+                        angle_min: widen(s.angle_min),
+                        angle_increment: widen(s.angle_increment),
+                        range_min: widen(s.range_min),
+                        range_max: widen(s.range_max),
+                    });
+                if layouts.iter().any(|l| l.matches(s)) {
+                    exact += 1;
+                }
                 LaserScan::uniform(
                     s.header.stamp.seconds(),
-                    f64::from(s.angle_min),
-                    f64::from(s.angle_increment),
+                    layout.angle_min,
+                    layout.angle_increment,
                     ranges,
-                    f64::from(s.range_min),
-                    f64::from(s.range_max),
+                    layout.range_min,
+                    layout.range_max,
                     robot_from_sensor,
                 )
                 .map_err(|e| {
@@ -223,6 +293,13 @@ impl Ros2Log {
                 })
             })
             .collect::<Result<Vec<_>, _>>()?;
+        if exact > 0 {
+            notes.push(format!(
+                "{exact} of {} scans with their exact beam layout from the channel metadata \
+                 ({EXACT_SCAN_LAYOUTS})",
+                scans.len()
+            ));
+        }
         let out_of_order = scans.windows(2).filter(|w| w[1].timestamp < w[0].timestamp).count();
         if out_of_order > 0 {
             notes.push(format!(

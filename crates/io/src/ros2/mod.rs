@@ -11,13 +11,23 @@
 
 pub mod bag;
 pub mod cdr;
+#[cfg(feature = "mcap")]
+pub mod convert;
+pub mod encode;
 pub mod log;
 pub mod msgs;
+#[cfg(feature = "mcap")]
+pub mod writer;
 
 pub use bag::{BagMessage, Ros2Bag, Storage, TopicInfo};
 pub use cdr::{CdrError, CdrReader, CdrWriter, Endianness};
-pub use log::{OdometrySource, Ros2Log, Ros2LogConfig};
+#[cfg(feature = "mcap")]
+pub use convert::{Conversion, bag_to_carmen, carmen_to_bag};
+pub use encode::{definition, encode, msgtype};
+pub use log::{EXACT_SCAN_LAYOUTS, ExactLayout, OdometrySource, Ros2Log, Ros2LogConfig};
 pub use msgs::{
-    Header, KNOWN_TYPES, LaserScanMsg, OdometryMsg, PoseStampedMsg, Ros2Message, Time, Transform3,
-    TransformStampedMsg, decode,
+    Header, KNOWN_TYPES, LaserScanMsg, MarkerMsg, OdometryMsg, PathMsg, PoseStampedMsg,
+    Ros2Message, Time, Transform3, TransformStampedMsg, decode,
 };
+#[cfg(feature = "mcap")]
+pub use writer::Ros2BagWriter;

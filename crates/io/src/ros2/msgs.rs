@@ -20,10 +20,42 @@ impl Time {
         i64::from(self.sec) * 1_000_000_000 + i64::from(self.nanosec)
     }
 
-    /// The time in seconds.
+    /// The time in seconds: the `f64` nearest `sec.nanosec` (through its decimal digits, so
+    /// that a CARMEN time of microseconds written into a bag reads back bit for bit).
     #[must_use]
     pub fn seconds(&self) -> f64 {
-        f64::from(self.sec) + f64::from(self.nanosec) * 1e-9
+        let (sign, nanos) = (if self.nanos() < 0 { "-" } else { "" }, self.nanos().unsigned_abs());
+        let text = format!("{sign}{}.{:09}", nanos / 1_000_000_000, nanos % 1_000_000_000);
+        text.parse().unwrap_or(f64::NAN)
+    }
+
+    /// The stamp nearest `t` seconds (rounded to the nanosecond; through the shortest
+    /// decimal digits of `t`, so that [`Time::seconds`] gives `t` back whenever `t` has at
+    /// most nine decimals); `None` outside the range of a ROS 2 stamp or for a non-finite `t`.
+    #[must_use]
+    pub fn from_seconds(t: f64) -> Option<Self> {
+        if !t.is_finite() || t < f64::from(i32::MIN) || t >= f64::from(i32::MAX) {
+            return None;
+        }
+        // Decimal arithmetic on the shortest digits that give t back (Display never uses an
+        // exponent): nine decimals kept, rounded by the tenth.
+        let text = format!("{}", t.abs());
+        let (whole, frac) = text.split_once('.').unwrap_or((&text, ""));
+        let whole: i64 = whole.parse().ok()?;
+        let digits: Vec<i64> = frac
+            .bytes()
+            .map(|b| i64::from(b.wrapping_sub(b'0')))
+            .chain(std::iter::repeat(0))
+            .take(10)
+            .collect();
+        let ns = digits[..9].iter().fold(0, |acc, d| acc * 10 + d) + i64::from(digits[9] >= 5);
+        let mut total = whole * 1_000_000_000 + ns;
+        if t < 0.0 {
+            total = -total;
+        }
+        let sec = i32::try_from(total.div_euclid(1_000_000_000)).ok()?;
+        let nanosec = u32::try_from(total.rem_euclid(1_000_000_000)).ok()?;
+        Some(Self { sec, nanosec })
     }
 }
 
@@ -120,6 +152,56 @@ pub struct PoseStampedMsg {
     pub covariance: Option<Box<[f64; 36]>>,
 }
 
+/// `nav_msgs/msg/Path`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PathMsg {
+    /// Stamp and frame.
+    pub header: Header,
+    /// The poses (`geometry_msgs/msg/PoseStamped`, their `covariance` is `None`).
+    pub poses: Vec<PoseStampedMsg>,
+}
+
+/// `visualization_msgs/msg/Marker`: the fields segslam writes and reads; the texture, UV,
+/// mesh fields are written empty and, when read, checked but not kept.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MarkerMsg {
+    /// Stamp and frame.
+    pub header: Header,
+    /// Namespace.
+    pub ns: String,
+    /// Id within the namespace.
+    pub id: i32,
+    /// `ARROW = 0`, `CUBE = 1`, …, `LINE_STRIP = 4`, `LINE_LIST = 5`, …
+    pub marker_type: i32,
+    /// `ADD = 0`, `DELETE = 2`, `DELETEALL = 3`.
+    pub action: i32,
+    /// The marker's pose.
+    pub pose: Transform3,
+    /// Scale (for lines, `x` is the width).
+    pub scale: [f64; 3],
+    /// Colour `[r, g, b, a]` in 0..1.
+    pub color: [f32; 4],
+    /// How long the marker lasts (`builtin_interfaces/msg/Duration`; zero: forever).
+    pub lifetime: Time,
+    /// Whether it moves with its frame.
+    pub frame_locked: bool,
+    /// Points (lines, lists).
+    pub points: Vec<[f64; 3]>,
+    /// Per-point colours (empty: `color`).
+    pub colors: Vec<[f32; 4]>,
+    /// Text (`TEXT_VIEW_FACING`).
+    pub text: String,
+}
+
+impl MarkerMsg {
+    /// `LINE_LIST`.
+    pub const LINE_LIST: i32 = 5;
+    /// `ADD`.
+    pub const ADD: i32 = 0;
+    /// `DELETEALL`.
+    pub const DELETEALL: i32 = 3;
+}
+
 /// One decoded message.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Ros2Message {
@@ -131,15 +213,21 @@ pub enum Ros2Message {
     Tf(Vec<TransformStampedMsg>),
     /// `geometry_msgs/msg/PoseStamped` or `PoseWithCovarianceStamped`.
     Pose(PoseStampedMsg),
+    /// `nav_msgs/msg/Path`.
+    Path(PathMsg),
+    /// `visualization_msgs/msg/MarkerArray`.
+    Markers(Vec<MarkerMsg>),
 }
 
 /// The message types [`decode`] reads.
-pub const KNOWN_TYPES: [&str; 5] = [
+pub const KNOWN_TYPES: [&str; 7] = [
     "sensor_msgs/msg/LaserScan",
     "nav_msgs/msg/Odometry",
     "tf2_msgs/msg/TFMessage",
     "geometry_msgs/msg/PoseStamped",
     "geometry_msgs/msg/PoseWithCovarianceStamped",
+    "nav_msgs/msg/Path",
+    "visualization_msgs/msg/MarkerArray",
 ];
 
 /// Decodes a CDR message of type `msgtype` (`pkg/msg/Name`): `Ok(None)` for a type segslam
@@ -170,6 +258,19 @@ pub fn decode(msgtype: &str, data: &[u8]) -> Result<Option<Ros2Message>, CdrErro
             let pose = pose(&mut r, "pose.pose")?;
             let covariance = Some(Box::new(r.f64_array::<36>("pose.covariance")?));
             Ros2Message::Pose(PoseStampedMsg { header, pose, covariance })
+        }
+        "nav_msgs/msg/Path" => {
+            let path_header = header(&mut r)?;
+            // A PoseStamped takes at least 4 + 4 + 4 + 56 bytes.
+            let poses = r.sequence("poses", 68, |r| {
+                let header = header_of(r, "poses.header")?;
+                Ok(PoseStampedMsg { header, pose: pose(r, "poses.pose")?, covariance: None })
+            })?;
+            Ros2Message::Path(PathMsg { header: path_header, poses })
+        }
+        "visualization_msgs/msg/MarkerArray" => {
+            // A Marker takes well over 100 bytes.
+            Ros2Message::Markers(r.sequence("markers", 100, marker)?)
         }
         _ => return Ok(None),
     };
@@ -257,4 +358,54 @@ fn odometry(r: &mut CdrReader<'_>) -> Result<OdometryMsg, CdrError> {
         angular,
         twist_covariance,
     })
+}
+
+fn rgba(r: &mut CdrReader<'_>, field: &str) -> Result<[f32; 4], CdrError> {
+    Ok([r.f32(field)?, r.f32(field)?, r.f32(field)?, r.f32(field)?])
+}
+
+fn marker(r: &mut CdrReader<'_>) -> Result<MarkerMsg, CdrError> {
+    let header = header(r)?;
+    let ns = r.string("ns")?;
+    let id = r.i32("id")?;
+    let marker_type = r.i32("type")?;
+    let action = r.i32("action")?;
+    let pose = pose(r, "pose")?;
+    let scale = vector3(r, "scale")?;
+    let color = rgba(r, "color")?;
+    let lifetime = Time { sec: r.i32("lifetime")?, nanosec: r.u32("lifetime")? };
+    let frame_locked = r.bool("frame_locked")?;
+    let points = r.sequence("points", 24, |r| vector3(r, "points"))?;
+    let colors = r.sequence("colors", 16, |r| rgba(r, "colors"))?;
+    r.string("texture_resource")?;
+    header_of(r, "texture.header")?;
+    r.string("texture.format")?;
+    r.u8_sequence("texture.data")?;
+    r.sequence("uv_coordinates", 8, |r| Ok((r.f32("uv_coordinates")?, r.f32("uv_coordinates")?)))?;
+    let text = r.string("text")?;
+    r.string("mesh_resource")?;
+    r.string("mesh_file.filename")?;
+    r.u8_sequence("mesh_file.data")?;
+    let _ = r.bool("mesh_use_embedded_materials")?;
+    Ok(MarkerMsg {
+        header,
+        ns,
+        id,
+        marker_type,
+        action,
+        pose,
+        scale,
+        color,
+        lifetime,
+        frame_locked,
+        points,
+        colors,
+        text,
+    })
+}
+
+fn header_of(r: &mut CdrReader<'_>, field: &str) -> Result<Header, CdrError> {
+    let stamp = time(r, &format!("{field}.stamp"))?;
+    let frame_id = r.string(&format!("{field}.frame_id"))?;
+    Ok(Header { stamp, frame_id })
 }
