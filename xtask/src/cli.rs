@@ -10,7 +10,8 @@ use clap::{Arg, CommandFactory, FromArgMatches, Parser, Subcommand};
 use segslam_estimators::Registry;
 
 use crate::{
-    compare, demo, estimators, eval, experiments, fuzz, matrix, rbsim, reproduce, run, sim, soak,
+    compare, convert, demo, estimators, eval, experiments, fuzz, matrix, rbsim, reproduce, run,
+    sim, soak,
 };
 
 /// segslam's task runner.
@@ -54,6 +55,8 @@ enum Task {
     /// Every cargo-fuzz target (nightly, libFuzzer) for `--seconds` each: executions and
     /// crashes per target.
     Fuzz(fuzz::FuzzArgs),
+    /// A CARMEN log (or a dataset) to a ROS 2 bag, or a ROS 2 bag to a CARMEN log.
+    Convert(convert::ConvertArgs),
 }
 
 /// Every task with whether it is built yet and, if not, the issue that builds it.
@@ -70,6 +73,7 @@ const TASKS: &[(&str, Option<&str>)] = &[
     ("matrix", None),
     ("soak", None),
     ("fuzz", None),
+    ("convert", None),
 ];
 
 fn list_tasks() {
@@ -135,6 +139,7 @@ where
         Some(Task::Matrix(args)) => matrix::run(&args, &registry),
         Some(Task::Soak(args)) => soak::run(&args, &registry),
         Some(Task::Fuzz(args)) => fuzz::run(&args),
+        Some(Task::Convert(args)) => convert::run(&args),
     }
 }
 

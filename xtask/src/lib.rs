@@ -20,6 +20,7 @@
 
 mod cli;
 mod compare;
+mod convert;
 mod demo;
 mod estimators;
 mod eval;

@@ -46,3 +46,55 @@ fn ros2_bags_run_as_input_and_agree() {
     let (_, file) = run(&fixture("corridor-sqlite/corridor-sqlite.db3"), "db3-file");
     assert_eq!(file, sqlite);
 }
+
+/// Runs `cargo xtask` with `args`, failing with its output unless it succeeds.
+fn xtask(args: &[&str], extra: &[&Path]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_xtask"))
+        .args(args)
+        .args(extra)
+        .env_remove("RUST_BACKTRACE")
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(out.status.success(), "{said}{}", String::from_utf8_lossy(&out.stderr));
+    said
+}
+
+/// The intel log converted to a bag runs to the same trajectory and map as the CARMEN log,
+/// byte for byte (the first 3000 scans here; the whole log in the note of issue 20), and
+/// the bag converted back to CARMEN reads again.
+#[test]
+fn intel_as_a_bag_gives_the_carmen_trajectory_byte_for_byte() {
+    if std::env::var_os("SEGSLAM_DATA").is_none() {
+        eprintln!("SKIPPED: SEGSLAM_DATA is unset (the intel log is needed)");
+        return;
+    }
+    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR")).join("ros2-intel");
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).unwrap();
+    let bag = tmp.join("intel-bag");
+    let said = xtask(&["convert", "--dataset", "intel", "--out"], &[&bag]);
+    assert!(said.contains("13631 scans, 26915 odometry messages, 1 static transforms"), "{said}");
+    let common = ["run", "--estimator", "ekf", "--quiet", "--no-plots", "--max-scans", "3000"];
+    let (carmen, from_bag) = (tmp.join("carmen"), tmp.join("bag"));
+    let mut args = common.to_vec();
+    args.extend(["--dataset", "intel", "--out"]);
+    xtask(&args, &[&carmen]);
+    let mut args = common.to_vec();
+    args.push("--input");
+    let said = xtask(&args, &[&bag, Path::new("--out"), &from_bag]);
+    assert!(
+        said.contains("3000 of 3000 scans with their exact beam layout")
+            || said.contains("13631 of 13631 scans with their exact beam layout"),
+        "{said}"
+    );
+    for file in ["trajectory.tum", "odometry.tum", "map.json"] {
+        let a = std::fs::read(carmen.join(file)).unwrap();
+        let b = std::fs::read(from_bag.join(file)).unwrap();
+        assert!(a == b, "{file} differs between the CARMEN and the bag run");
+    }
+    let clf = tmp.join("intel-back.clf.gz");
+    let said = xtask(&["convert", "--input"], &[&bag, Path::new("--out"), &clf]);
+    assert!(said.contains("13631 scans, 26915 odometry messages"), "{said}");
+    std::fs::remove_dir_all(&tmp).unwrap();
+}
