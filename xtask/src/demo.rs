@@ -29,6 +29,7 @@ pub(crate) fn run(registry: &Registry) -> Result<()> {
     let out = workspace_target("demo");
     let outputs = Outputs {
         mcap: true,
+        ros2_out: None,
         plots: true,
         progress: true,
         map_every: 20,

@@ -309,6 +309,7 @@ fn one_run(
     let labelled = args.sim.is_some() || args.world.is_some();
     let outputs = Outputs {
         mcap: false,
+        ros2_out: None,
         plots,
         progress: false,
         map_every: 0,

@@ -98,3 +98,61 @@ fn intel_as_a_bag_gives_the_carmen_trajectory_byte_for_byte() {
     assert!(said.contains("13631 scans, 26915 odometry messages"), "{said}");
     std::fs::remove_dir_all(&tmp).unwrap();
 }
+
+/// `--ros2-out`: the run as a ROS 2 bag, read back message by message (segslam's decoder,
+/// and the `rosbags` package when `SEGSLAM_ROSBAGS_PYTHON` or `python3` has it): one scan,
+/// odometry, TF and pose per step, the map markers every `--map-every` steps and at the end,
+/// and a path equal to `trajectory.tum`.
+#[test]
+fn a_run_written_as_a_ros2_bag_holds_every_step() {
+    use segslam_io::ros2::{Ros2Bag, Ros2Message, decode};
+    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR")).join("ros2-out");
+    let _ = std::fs::remove_dir_all(&tmp);
+    let (out, bag) = (tmp.join("run"), tmp.join("bag"));
+    let args = ["run", "--sim", "loop", "--max-scans", "60", "--map-every", "20", "--quiet"];
+    let said = xtask(
+        &args,
+        &[Path::new("--no-plots"), Path::new("--out"), &out, Path::new("--ros2-out"), &bag],
+    );
+    assert!(said.contains(&bag.display().to_string()), "{said}");
+    let read = Ros2Bag::open(&bag).unwrap();
+    let count = |topic: &str| read.topics.iter().find(|t| t.name == topic).map_or(0, |t| t.count);
+    for (topic, n) in [
+        ("/scan", 60),
+        ("/odom", 60),
+        ("/tf", 60),
+        ("/segslam/pose", 60),
+        ("/segslam/map", 4),
+        ("/segslam/path", 1),
+        ("/tf_static", 1),
+    ] {
+        assert_eq!(count(topic), n, "{topic}");
+    }
+    let mut path = None;
+    for m in &read.messages {
+        let msg = decode(&m.msgtype, &m.data).unwrap().unwrap();
+        if let Ros2Message::Path(p) = msg {
+            path = Some(p);
+        }
+    }
+    let path = path.unwrap();
+    let tum = segslam_io::tum::read_tum(out.join("trajectory.tum")).unwrap();
+    assert_eq!(path.poses.len(), tum.len());
+    for (p, t) in path.poses.iter().zip(&tum) {
+        assert_eq!(p.pose.translation[0].to_bits(), t.pose.x.to_bits());
+        assert_eq!(p.pose.yaw().unwrap().to_bits(), t.pose.theta.to_bits());
+    }
+    let python = std::env::var("SEGSLAM_ROSBAGS_PYTHON").unwrap_or_else(|_| "python3".into());
+    let has = Command::new(&python).args(["-c", "import rosbags, numpy"]).output();
+    if has.is_ok_and(|o| o.status.success()) {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/ros2/make_bags.py");
+        let o = Command::new(&python).arg(script).arg("check").arg(&bag).output().unwrap();
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success(), "{text}{}", String::from_utf8_lossy(&o.stderr));
+        assert!(text.contains("/segslam/map: 4 messages decoded"), "{text}");
+        assert!(text.contains("/scan: 60 messages decoded"), "{text}");
+    } else {
+        eprintln!("SKIPPED the rosbags check: {python} has no rosbags package");
+    }
+    std::fs::remove_dir_all(&tmp).unwrap();
+}

@@ -116,6 +116,7 @@ pub(crate) fn run(
         let prepared = prepare(&a, registry)?;
         let outputs = Outputs {
             mcap: false,
+            ros2_out: None,
             plots: true,
             progress: false,
             map_every: 0,

@@ -290,6 +290,7 @@ impl Cell {
         let prepared = prepare(args, registry)?;
         let outputs = Outputs {
             mcap: false,
+            ros2_out: None,
             plots: false,
             progress: false,
             map_every: 0,

@@ -89,6 +89,10 @@ pub(crate) struct RunArgs {
     /// Do not write `run.mcap` (faster batch runs).
     #[arg(long)]
     pub(crate) no_mcap: bool,
+    /// Also write the run as a ROS 2 bag into this new folder: scans, odometry, TF, the
+    /// estimate with its covariance, the map as markers and the path.
+    #[arg(long, value_name = "BAG")]
+    pub(crate) ros2_out: Option<PathBuf>,
     /// Refuse a log with a bad record or a cut gzip stream in the middle; by default the
     /// run covers the records before it and `summary.json` says where and why it was cut.
     #[arg(long)]
@@ -136,6 +140,7 @@ impl RunArgs {
             uncalibrated: false,
             noise_scale: 1.0,
             no_mcap: false,
+            ros2_out: None,
             strict: false,
             no_plots: false,
             map_every: 20,

@@ -26,6 +26,7 @@
 //! | `landmarks.json` | point landmarks (rb-logs): each with its label, position, covariance and the truth |
 //! | `map.png` | map, estimate, odometry, reference or true walls, covariance ellipses |
 //! | `run.mcap` | scans, odometry, estimates with covariance, map snapshots, reference (Foxglove) |
+//! | `--ros2-out BAG` | the same as a ROS 2 bag folder (`ros2 bag play`, `RViz`, Foxglove's ROS 2 mode): `/scan`, `/odom`, `/tf`, `/tf_static`, `/segslam/pose`, `/segslam/map`, `/segslam/path` |
 //! | `steps.csv` | one line per scan: pose, covariance, counts, NEES, timings |
 //! | `config.toml` | the run configuration used (`--config` reads it back) |
 //! | `summary.json` | counts, timings, accuracy, consistency, covariance health, provenance |
@@ -56,6 +57,7 @@ impl Outputs {
     fn from_args(args: &RunArgs) -> Self {
         Self {
             mcap: !args.no_mcap,
+            ros2_out: args.ros2_out.clone(),
             plots: !args.no_plots,
             progress: !args.quiet,
             map_every: args.map_every,

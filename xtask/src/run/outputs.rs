@@ -17,6 +17,7 @@ use segslam_eval::StampedPose;
 use segslam_geometry::{FeatureKind, Odometry, OdometryReading, Pose2};
 use segslam_io::map::{MapSnapshot, MapSvg, SvgStyle};
 use segslam_io::mcap::{RecorderConfig, RunRecorder};
+use segslam_io::ros2::Ros2Recorder;
 use segslam_io::tum::write_tum;
 use segslam_pipeline::summary::{estimated_trajectory, odometry_trajectory, reference_trajectory};
 use segslam_pipeline::{
@@ -64,6 +65,37 @@ impl StepHook for McapHook {
     }
 }
 
+/// Records a run as a ROS 2 bag: scans, odometry, estimates, map snapshots; the path and
+/// the final map are added after the run.
+struct Ros2Hook {
+    recorder: Ros2Recorder,
+    map_every: usize,
+}
+
+impl StepHook for Ros2Hook {
+    fn name(&self) -> &str {
+        "ROS 2 bag"
+    }
+
+    fn on_step(&mut self, view: &StepView<'_>) -> Result<(), String> {
+        let r = view.record;
+        let rec = &mut self.recorder;
+        if !view.scan.scan.is_empty() {
+            rec.scan(&view.scan.scan).map_err(|e| with_sources(&e))?;
+        }
+        if let Some(p) = r.odometry_pose {
+            rec.odometry(r.timestamp, &p).map_err(|e| with_sources(&e))?;
+        }
+        rec.estimate(r.timestamp, &r.robot, &r.robot_cov).map_err(|e| with_sources(&e))?;
+        if self.map_every > 0 && r.index.is_multiple_of(self.map_every) {
+            let map = map_snapshot(&view.estimator.features(), r.timestamp)
+                .map_err(|e| with_sources(&e))?;
+            rec.map(&map).map_err(|e| with_sources(&e))?;
+        }
+        Ok(())
+    }
+}
+
 /// An error with the errors under it (an MCAP write error says only "I/O error"; the
 /// operating system's "No space left on device" is its source).
 fn with_sources(e: &dyn std::error::Error) -> String {
@@ -102,9 +134,11 @@ impl StepHook for Progress {
 }
 
 /// What to write.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub(crate) struct Outputs {
     pub(crate) mcap: bool,
+    /// A ROS 2 bag of the run (`segslam_io::ros2::record`) into this new folder.
+    pub(crate) ros2_out: Option<PathBuf>,
     pub(crate) plots: bool,
     pub(crate) progress: bool,
     pub(crate) map_every: usize,
@@ -347,6 +381,14 @@ pub(crate) fn execute_with(
             Err(e) => written.attempt("run.mcap", Err(e.into())),
         }
     }
+    let mut ros2 = None;
+    let ros2_name = outputs.ros2_out.as_ref().map(|p| p.display().to_string());
+    if let (Some(path), Some(name)) = (&outputs.ros2_out, &ros2_name) {
+        match Ros2Recorder::create(path) {
+            Ok(recorder) => ros2 = Some(Ros2Hook { recorder, map_every: outputs.map_every }),
+            Err(e) => written.attempt(name, Err(e.into())),
+        }
+    }
     let mut interrupt = Interrupt;
     let options = RunOptions { max_scans: outputs.max_scans };
     let result = {
@@ -356,6 +398,9 @@ pub(crate) fn execute_with(
         }
         if let Some(m) = mcap.as_mut() {
             hooks.push(m);
+        }
+        if let Some(r) = ros2.as_mut() {
+            hooks.push(r);
         }
         for h in extra.iter_mut() {
             hooks.push(&mut **h);
@@ -378,6 +423,17 @@ pub(crate) fn execute_with(
         written.attempt("run.mcap", finish());
     }
     let estimate = estimated_trajectory(records);
+    if let (Some(mut r), Some(name)) = (ros2, &ros2_name) {
+        let finish = || -> Result<()> {
+            if let Ok(map) = &map {
+                r.recorder.map(map)?;
+            }
+            r.recorder.path(&estimate)?;
+            r.recorder.finish()?;
+            Ok(())
+        };
+        written.attempt(name, finish());
+    }
     let odometry = odometry_trajectory(records);
     let reference = reference_trajectory(records);
     written.attempt(

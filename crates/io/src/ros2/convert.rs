@@ -47,7 +47,7 @@ pub struct Conversion {
     pub notes: Vec<String>,
 }
 
-fn transform3(p: &Pose2) -> Transform3 {
+pub(crate) fn transform3(p: &Pose2) -> Transform3 {
     Transform3 { translation: [p.x, p.y, 0.0], rotation: yaw_to_quaternion(p.theta) }
 }
 
@@ -104,7 +104,11 @@ fn exact_layout(scan: &LaserScan) -> Option<ExactLayout> {
 ///
 /// # Errors
 /// [`IoError::Unwritable`] for a scan whose beams are not evenly spaced.
-fn scan_msg(scan: &LaserScan, stamp: Time, frame: &str) -> Result<LaserScanMsg, IoError> {
+pub(crate) fn scan_msg(
+    scan: &LaserScan,
+    stamp: Time,
+    frame: &str,
+) -> Result<LaserScanMsg, IoError> {
     let n = scan.angles.len();
     let (first, last) = (scan.angles.first().copied(), scan.angles.last().copied());
     let (min, max) = (first.unwrap_or(0.0), last.unwrap_or(0.0));
@@ -134,7 +138,7 @@ fn scan_msg(scan: &LaserScan, stamp: Time, frame: &str) -> Result<LaserScanMsg, 
     })
 }
 
-fn odometry_msg(stamp: Time, pose: &Pose2) -> Ros2Message {
+pub(crate) fn odometry_msg(stamp: Time, pose: &Pose2) -> Ros2Message {
     Ros2Message::Odometry(Box::new(OdometryMsg {
         header: Header { stamp, frame_id: "odom".into() },
         child_frame_id: "base_link".into(),

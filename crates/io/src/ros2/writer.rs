@@ -29,7 +29,7 @@ fn qos(topic: &str) -> String {
 
 struct Topic {
     channel: u16,
-    msgtype: &'static str,
+    msgtype: String,
     count: u64,
 }
 
@@ -139,7 +139,23 @@ impl Ros2BagWriter {
         msg: &Ros2Message,
         log_time_ns: u64,
     ) -> Result<(), IoError> {
-        let ty = msgtype(msg);
+        self.write_cdr(topic, msgtype(msg), &encode(msg, Endianness::Little), log_time_ns)
+    }
+
+    /// Writes a message already in CDR, of type `msgtype` (`pkg/msg/Name`), on `topic`: for
+    /// messages segslam does not build itself (and for tests of damaged bags). A type
+    /// segslam does not know gets an empty schema definition.
+    ///
+    /// # Errors
+    /// As [`Ros2BagWriter::write`].
+    pub fn write_cdr(
+        &mut self,
+        topic: &str,
+        msgtype: &str,
+        data: &[u8],
+        log_time_ns: u64,
+    ) -> Result<(), IoError> {
+        let ty = msgtype;
         let channel = match self.topics.get(topic) {
             Some(t) if t.msgtype == ty => t.channel,
             Some(t) => {
@@ -160,18 +176,20 @@ impl Ros2BagWriter {
                     .writer
                     .add_channel(schema, topic, "cdr", &metadata)
                     .map_err(|e| self.mcap_err(e))?;
-                self.topics.insert(topic.to_string(), Topic { channel, msgtype: ty, count: 0 });
+                self.topics.insert(
+                    topic.to_string(),
+                    Topic { channel, msgtype: ty.to_string(), count: 0 },
+                );
                 channel
             }
         };
-        let data = encode(msg, Endianness::Little);
         let header = ::mcap::records::MessageHeader {
             channel_id: channel,
             sequence: self.sequence,
             log_time: log_time_ns,
             publish_time: log_time_ns,
         };
-        self.writer.write_to_known_channel(&header, &data).map_err(|e| self.mcap_err(e))?;
+        self.writer.write_to_known_channel(&header, data).map_err(|e| self.mcap_err(e))?;
         self.sequence = self.sequence.wrapping_add(1);
         if let Some(t) = self.topics.get_mut(topic) {
             t.count += 1;
