@@ -156,3 +156,40 @@ fn a_run_written_as_a_ros2_bag_holds_every_step() {
     }
     std::fs::remove_dir_all(&tmp).unwrap();
 }
+
+/// The `--input BAG` options choose the topics and the odometry, and say what is wrong.
+#[test]
+fn bag_topics_and_odometry_are_chosen_on_the_command_line() {
+    let run_with = |bag: &str, extra: &[&str]| {
+        let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("ros2-options");
+        let _ = std::fs::remove_dir_all(&out);
+        let o = Command::new(env!("CARGO_BIN_EXE_xtask"))
+            .args(["run", "--estimator", "ekf", "--quiet", "--no-plots", "--no-mcap", "--input"])
+            .arg(fixture(bag))
+            .args(extra)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let text =
+            format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+        (o.status.success(), text)
+    };
+    let (ok, said) = run_with("corridor-sqlite", &["--odom-from", "topic"]);
+    assert!(
+        !ok && said.contains("no nav_msgs/msg/Odometry topic (odometry = \"topic\")"),
+        "{said}"
+    );
+    let (ok, said) = run_with("corridor-mcap", &["--odom-from", "tf"]);
+    assert!(ok && said.contains("odometry from /tf (odom -> base_link)"), "{said}");
+    let (ok, said) = run_with("corridor-mcap", &["--scan-topic", "/nope"]);
+    assert!(
+        !ok && said.contains("no sensor_msgs/msg/LaserScan topic /nope (the bag's: [\"/scan\"])"),
+        "{said}"
+    );
+    let (ok, said) = run_with("corridor-sqlite", &["--odom-frame", "world"]);
+    assert!(
+        ok && said.contains("no odometry: no Odometry topic and no world -> base_link on /tf"),
+        "{said}"
+    );
+}

@@ -366,7 +366,8 @@ impl Source {
 
     /// A ROS 2 bag read as a laser log ([`segslam_io::ros2::Ros2Log`]): its scans (each with
     /// the laser's mounting from `/tf_static`), its odometry poses (from an `Odometry` topic or
-    /// TF) and its reference poses matched to the scans by stamp (within 1 µs), all in time
+    /// TF) and its reference poses interpolated at each scan's stamp between the two around
+    /// it (in gaps of at most 0.5 s; [`Source::with_interpolated_reference`]), all in time
     /// order.
     ///
     /// # Errors
@@ -409,7 +410,7 @@ impl Source {
         if log.reference.is_empty() {
             Ok(source)
         } else {
-            source.with_reference(&log.reference, 1e-6, ReferenceKind::GroundTruth)
+            source.with_interpolated_reference(&log.reference, 0.5, ReferenceKind::GroundTruth)
         }
     }
 
@@ -517,6 +518,71 @@ impl Source {
     }
 }
 
+impl Source {
+    /// The same source with reference poses interpolated from `reference` (sorted by time,
+    /// as [`segslam_io::ros2::Ros2Log`] gives them) at each scan's time: linearly between the
+    /// two poses around it (the heading along the shorter arc), the pose itself at an equal
+    /// time, none when the scan lies outside the reference or in a gap longer than `max_gap`
+    /// (s). For references at their own rate (a motion-capture or ground-truth topic).
+    /// Scans that already have a reference keep it.
+    ///
+    /// # Errors
+    /// [`PipelineError::Source`] for a non-finite reference pose or one out of time order.
+    pub fn with_interpolated_reference(
+        self,
+        reference: &[StampedPose],
+        max_gap: f64,
+        kind: ReferenceKind,
+    ) -> Result<Self, PipelineError> {
+        let bad = |why: String| PipelineError::Source { source_name: self.info.name.clone(), why };
+        if let Some(i) =
+            reference.iter().position(|p| !p.timestamp.is_finite() || !p.pose.is_finite())
+        {
+            return Err(bad(format!("reference pose {i} is not finite")));
+        }
+        if let Some(i) = reference.windows(2).position(|w| w[1].timestamp < w[0].timestamp) {
+            return Err(bad(format!("reference pose {} is before the one ahead of it", i + 1)));
+        }
+        let reference = reference.to_vec();
+        let Self { mut info, events } = self;
+        info.reference = Some(kind);
+        let events = events.map(move |e| {
+            e.map(|e| match e {
+                SourceEvent::Scan(mut s) if s.reference.is_none() => {
+                    s.reference = interpolate(&reference, s.scan.timestamp, max_gap);
+                    SourceEvent::Scan(s)
+                }
+                other => other,
+            })
+        });
+        Ok(Self { info, events: Box::new(events) })
+    }
+}
+
+/// The pose of a time-sorted trajectory at `t`, linearly interpolated (see
+/// [`Source::with_interpolated_reference`]).
+fn interpolate(poses: &[StampedPose], t: f64, max_gap: f64) -> Option<Pose2> {
+    let after = poses.partition_point(|p| p.timestamp < t);
+    let b = poses.get(after)?;
+    if b.timestamp == t {
+        return Some(b.pose);
+    }
+    let a = poses.get(after.checked_sub(1)?)?;
+    let span = b.timestamp - a.timestamp;
+    if span > max_gap {
+        return None;
+    }
+    let s = (t - a.timestamp) / span;
+    let (pa, pb) = (a.pose, b.pose);
+    Some(Pose2::new(
+        pa.x + s * (pb.x - pa.x),
+        pa.y + s * (pb.y - pa.y),
+        segslam_geometry::wrap_angle(
+            pa.theta + s * segslam_geometry::angle_diff(pb.theta, pa.theta),
+        ),
+    ))
+}
+
 /// A label for every segment of a world: colinear pieces (the pieces of one wall between
 /// its doors) share one label, the identity of their supporting line. Labels are numbered
 /// in order of first appearance.
@@ -556,6 +622,59 @@ pub fn line_labels(world: &World) -> Vec<u64> {
 mod tests {
     use super::*;
     use segslam_sim::{LogConfig, simulate_log, worlds};
+
+    #[test]
+    fn references_are_interpolated_at_the_scans_within_their_gaps() {
+        let poses = vec![
+            StampedPose::new(1.0, Pose2::new(0.0, 0.0, 3.0)),
+            StampedPose::new(2.0, Pose2::new(2.0, -2.0, -3.0)),
+            StampedPose::new(5.0, Pose2::new(9.0, 9.0, 0.0)),
+        ];
+        let at = |t| interpolate(&poses, t, 0.5 + 1.0);
+        let p = at(1.5).unwrap();
+        assert!((p.x - 1.0).abs() < 1e-12 && (p.y + 1.0).abs() < 1e-12);
+        // Across ±π by the shorter arc: 3.0 and -3.0 are 0.28 rad apart, the middle is π.
+        assert!((segslam_geometry::angle_diff(p.theta, std::f64::consts::PI)).abs() < 1e-12);
+        assert_eq!(at(2.0), Some(poses[1].pose));
+        assert_eq!(at(1.0), Some(poses[0].pose));
+        assert_eq!(at(3.0), None, "a gap of 3 s is longer than 1.5 s");
+        assert_eq!(at(0.5), None);
+        assert_eq!(at(6.0), None);
+        let scans: Vec<SourceEvent> = [1.5, 3.0]
+            .iter()
+            .map(|t| {
+                let scan =
+                    LaserScan::new(*t, vec![0.0], vec![1.0], 0.1, 10.0, Pose2::IDENTITY).unwrap();
+                SourceEvent::Scan(SourceScan::laser(scan))
+            })
+            .collect();
+        let info = SourceInfo {
+            name: "test".into(),
+            kind: "test".into(),
+            num_scans: Some(2),
+            scan_time_span: Some((1.5, 3.0)),
+            odometry: OdometryOrigin::None,
+            reference: None,
+            beam_labels: false,
+            truncated: None,
+        };
+        let source = Source::from_events(info.clone(), scans.clone())
+            .with_interpolated_reference(&poses, 1.5, ReferenceKind::GroundTruth)
+            .unwrap();
+        let refs: Vec<Option<Pose2>> = source
+            .map(|e| match e.unwrap() {
+                SourceEvent::Scan(s) => s.reference,
+                SourceEvent::Odometry(_) => None,
+            })
+            .collect();
+        assert!(refs[0].is_some() && refs[1].is_none());
+        let mut backwards = poses.clone();
+        backwards.swap(0, 1);
+        let e = Source::from_events(info, scans)
+            .with_interpolated_reference(&backwards, 1.5, ReferenceKind::GroundTruth)
+            .unwrap_err();
+        assert!(e.to_string().contains("reference pose 1 is before"), "{e}");
+    }
 
     #[test]
     fn colinear_wall_pieces_share_a_label() {

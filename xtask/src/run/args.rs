@@ -8,6 +8,17 @@ use segslam_association::AssociatorConfig;
 use segslam_pipeline::IncrementSource;
 use segslam_sim::worlds;
 
+/// Where the odometry of a ROS 2 bag comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum BagOdometryArg {
+    /// An `Odometry` topic when the bag has one, else TF.
+    Auto,
+    /// The `Odometry` topic (`--odom-topic`, default `/odom` or the only one).
+    Topic,
+    /// TF: `--odom-frame -> --base-frame` on `/tf`.
+    Tf,
+}
+
 /// Which odometry of a CARMEN log to use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub(crate) enum OdometryArg {
@@ -65,6 +76,25 @@ pub(crate) struct RunArgs {
     /// Which odometry of a CARMEN log to use (overrides the configuration's).
     #[arg(long, value_enum)]
     pub(crate) odometry: Option<OdometryArg>,
+    /// `--input BAG`: the `LaserScan` topic (default `/scan`, or the only one).
+    #[arg(long, value_name = "TOPIC")]
+    pub(crate) scan_topic: Option<String>,
+    /// `--input BAG`: where the odometry comes from.
+    #[arg(long, value_enum, default_value_t = BagOdometryArg::Auto)]
+    pub(crate) odom_from: BagOdometryArg,
+    /// `--input BAG`: the `Odometry` topic (default `/odom`, or the only one).
+    #[arg(long, value_name = "TOPIC")]
+    pub(crate) odom_topic: Option<String>,
+    /// `--input BAG`: the odometry frame of TF.
+    #[arg(long, value_name = "FRAME", default_value = "odom")]
+    pub(crate) odom_frame: String,
+    /// `--input BAG`: the robot's frame (TF odometry, the laser's mounting).
+    #[arg(long, value_name = "FRAME", default_value = "base_link")]
+    pub(crate) base_frame: String,
+    /// `--input BAG`: the reference topic (`PoseStamped` or `PoseWithCovarianceStamped`;
+    /// default the only one).
+    #[arg(long, value_name = "TOPIC")]
+    pub(crate) reference_topic: Option<String>,
     /// Where the estimator's increments come from (overrides the configuration's): the
     /// wheels, scan matching, or both fused (`docs/scan-matching.md`).
     #[arg(long, value_parser = PossibleValuesParser::new(IncrementSource::NAMES))]
@@ -118,6 +148,23 @@ pub(crate) fn world_name(name: &str) -> Result<String, String> {
 }
 
 impl RunArgs {
+    /// How a ROS 2 bag is read, from the `--input BAG` options.
+    pub(crate) fn ros2_log_config(&self) -> segslam_io::ros2::Ros2LogConfig {
+        use segslam_io::ros2::OdometrySource;
+        segslam_io::ros2::Ros2LogConfig {
+            scan_topic: self.scan_topic.clone(),
+            odometry: match self.odom_from {
+                BagOdometryArg::Auto => OdometrySource::Auto,
+                BagOdometryArg::Topic => OdometrySource::Topic,
+                BagOdometryArg::Tf => OdometrySource::Tf,
+            },
+            odometry_topic: self.odom_topic.clone(),
+            odom_frame: self.odom_frame.clone(),
+            base_frame: self.base_frame.clone(),
+            reference_topic: self.reference_topic.clone(),
+        }
+    }
+
     /// Arguments for a simulated run of the world called `world` (a name for `--sim`; `world`,
     /// the world file, stays `None`) with every option at its default.
     pub(crate) fn sim(world: &str) -> Self {
@@ -133,6 +180,12 @@ impl RunArgs {
             seed: None,
             max_scans: None,
             odometry: None,
+            scan_topic: None,
+            odom_from: BagOdometryArg::Auto,
+            odom_topic: None,
+            odom_frame: "odom".into(),
+            base_frame: "base_link".into(),
+            reference_topic: None,
             increments: None,
             relations: None,
             reference: None,

@@ -14,7 +14,7 @@ use segslam_io::datasets::{DATASETS, Dataset, data_root};
 use segslam_io::mcap::{McapReadConfig, McapRun};
 use segslam_io::rblog::read_rblog;
 use segslam_io::relations::read_relations;
-use segslam_io::ros2::{Ros2Bag, Ros2Log, Ros2LogConfig};
+use segslam_io::ros2::{Ros2Bag, Ros2Log};
 use segslam_io::simlog::SimulatedLogPaths;
 use segslam_io::synth::{SyntheticOdometry, SyntheticOdometryConfig};
 use segslam_io::tum::read_tum;
@@ -272,7 +272,7 @@ fn rblog(args: &RunArgs, path: &Path, stem: String, registry: &Registry) -> Resu
 /// `LaserScan` topic, odometry from `/odom` or TF, the laser's mounting from `/tf_static`.
 fn ros2_bag(args: &RunArgs, path: &Path, stem: String, registry: &Registry) -> Result<Prepared> {
     let bag = Ros2Bag::open(path)?;
-    let log = Ros2Log::from_bag(&bag, &Ros2LogConfig::default())?;
+    let log = Ros2Log::from_bag(&bag, &args.ros2_log_config())?;
     let config = base_config(args, RunConfig::real(), registry)?;
     let mut notes = vec![format!(
         "{}: ROS 2 bag ({:?} storage), {} messages on {} topics",
