@@ -564,7 +564,7 @@ impl Source {
 fn interpolate(poses: &[StampedPose], t: f64, max_gap: f64) -> Option<Pose2> {
     let after = poses.partition_point(|p| p.timestamp < t);
     let b = poses.get(after)?;
-    if b.timestamp == t {
+    if b.timestamp.total_cmp(&t).is_eq() {
         return Some(b.pose);
     }
     let a = poses.get(after.checked_sub(1)?)?;
