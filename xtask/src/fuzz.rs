@@ -345,7 +345,7 @@ mod tests {
     fn the_targets_are_those_of_the_fuzz_manifest() {
         let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fuzz/Cargo.toml");
         let targets = targets_of(&manifest).unwrap();
-        assert_eq!(targets.len(), 10, "{targets:?}");
-        assert_eq!((targets[0].as_str(), targets[9].as_str()), ("carmen", "extractor"));
+        assert_eq!(targets.len(), 11, "{targets:?}");
+        assert_eq!((targets[0].as_str(), targets[10].as_str()), ("carmen", "ros2"));
     }
 }

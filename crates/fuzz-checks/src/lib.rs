@@ -18,6 +18,7 @@
 //! | `world_json` | a world file | parsed, serialised, parsed: the same spec and the same text |
 //! | `map_json` | a map snapshot (JSON) | parsed, serialised, parsed: equal |
 //! | `config_toml` | a run configuration (TOML) | parsed, serialised, parsed: equal |
+//! | `ros2` | a type (the first byte, one of the seven [`segslam_io::ros2::KNOWN_TYPES`]) and a CDR message | a message that decodes, encoded again (little- and big-endian) and decoded, is the same; an error says which field |
 //! | `extractor` | bytes made into a laser scan (NaN, ±∞, negative and huge ranges, 0, 1, 361 or 100 000 beams) | every segment finite with a symmetric positive semi-definite covariance; every beam labelled |
 //!
 //! Round trips apply to values of magnitude up to [`ROUND_TRIP_MAGNITUDE`]: beyond it (near
@@ -65,6 +66,7 @@ pub const TARGETS: &[Target] = &[
     ("map_json", map_json),
     ("config_toml", config_toml),
     ("extractor", extractor),
+    ("ros2", ros2),
 ];
 
 /// Values up to this magnitude must survive a write and a read (see the crate docs).
@@ -605,4 +607,38 @@ pub fn extractor(data: &[u8]) -> Outcome {
         Some(e) => Outcome::Rejected(e.to_string()),
         None => Outcome::Accepted,
     }
+}
+
+/// The `ros2` target: the first byte chooses one of [`segslam_io::ros2::KNOWN_TYPES`], the
+/// rest is decoded as a CDR message of that type.
+///
+/// # Panics
+/// If a decoded message, encoded again in either byte order, decodes to something else, or
+/// an error names no field or reason.
+pub fn ros2(data: &[u8]) -> Outcome {
+    use segslam_io::ros2::{Endianness, KNOWN_TYPES, decode, encode, msgtype};
+    let Some((&which, cdr)) = data.split_first() else {
+        return Outcome::Rejected("empty input".into());
+    };
+    let ty = KNOWN_TYPES[usize::from(which) % KNOWN_TYPES.len()];
+    let msg = match decode(ty, cdr) {
+        Ok(Some(m)) => m,
+        Ok(None) => panic!("{ty} is a known type, yet decode gave None"),
+        Err(e) => {
+            assert!(!e.field.is_empty() && !e.why.is_empty(), "an unclear CDR error: {e:?}");
+            return rejected(&e);
+        }
+    };
+    // PoseStamped and PoseWithCovarianceStamped share one message type: decode by its own.
+    let own = msgtype(&msg);
+    for e in [Endianness::Little, Endianness::Big] {
+        let bytes = encode(&msg, e);
+        let again = match decode(own, &bytes) {
+            Ok(Some(m)) => m,
+            other => panic!("a {own} encoded again does not decode: {other:?}"),
+        };
+        // Debug text: NaN prints the same, where NaN != NaN.
+        assert_eq!(format!("{msg:?}"), format!("{again:?}"), "{own} changed in a round trip");
+    }
+    Outcome::Accepted
 }
