@@ -38,25 +38,31 @@ pub fn quaternion_to_yaw(q: [f64; 4]) -> Option<f64> {
     Some(exact_yaw(yaw, q).unwrap_or(yaw))
 }
 
-/// Of the angles within 8 ulps of `yaw` whose [`yaw_to_quaternion`] is `q` bit for bit, the
-/// one with the shortest decimal digits (the nearest to `yaw` among those): a quaternion
-/// that [`yaw_to_quaternion`] wrote (a TUM file, a ROS 2 bag of segslam's) gives back the
-/// angle it was written from whenever that angle is the only one with its quaternion or the
-/// shortest in decimals (a logged `-0.002458`), not one a few ulps off. Between 0.5 and 1 rad
-/// neighbouring angles can share a quaternion; then a full-precision angle may come back one
-/// ulp off, with the same quaternion. `None` when no angle near `yaw` gives `q`.
+/// Of the angles within 8 ulps of `yaw` (or of `yaw ± 2π`) whose [`yaw_to_quaternion`] is
+/// `q` bit for bit, the one with the shortest decimal digits (the nearest to `yaw` among
+/// those): a quaternion that [`yaw_to_quaternion`] wrote (a TUM file, a ROS 2 bag of
+/// segslam's) gives back the angle it was written from whenever that angle is the only one
+/// with its quaternion or the shortest in decimals (a logged `-0.002458`), not one a few ulps
+/// off, even an angle outside (−π, π] (a logged `3.141593`: its quaternion has `w < 0`).
+/// Between 0.5 and 1 rad neighbouring angles can share a quaternion; then a full-precision
+/// angle may come back one ulp off, with the same quaternion. `None` when no angle near
+/// those gives `q`.
 fn exact_yaw(yaw: f64, q: [f64; 4]) -> Option<f64> {
     let bits = |a: [f64; 4]| a.map(f64::to_bits);
     let target = bits(q);
     let hits = |t: f64| bits(yaw_to_quaternion(t)) == target;
-    let mut candidates = vec![yaw];
-    let (mut up, mut down) = (yaw, yaw);
-    for _ in 0..8 {
-        up = up.next_up();
-        down = down.next_down();
-        candidates.extend([up, down]);
+    let tau = std::f64::consts::TAU;
+    let mut candidates = Vec::with_capacity(51);
+    for centre in [yaw, yaw + tau, yaw - tau] {
+        candidates.push(centre);
+        let (mut up, mut down) = (centre, centre);
+        for _ in 0..8 {
+            up = up.next_up();
+            down = down.next_down();
+            candidates.extend([up, down]);
+        }
     }
-    // In order of distance from yaw: the first of the shortest wins.
+    // In order of distance from the centres: the first of the shortest wins.
     candidates.into_iter().filter(|t| hits(*t)).min_by_key(|t| t.to_string().len())
 }
 
@@ -186,7 +192,10 @@ mod tests {
         for i in 0..200_000 {
             let t = -PI + (f64::from(i) + 0.5) * (2.0 * PI / 200_000.0);
             let logged: f64 = format!("{t:.6}").parse().unwrap();
-            for theta in [logged, logged * 1e-3] {
+            // Also beyond (-pi, pi], as logs write them (3.141593, -3.2).
+            let beyond: f64 =
+                format!("{:.6}", t + if t > 0.0 { 0.3 } else { -0.3 }).parse().unwrap();
+            for theta in [logged, logged * 1e-3, beyond] {
                 let back = quaternion_to_yaw(yaw_to_quaternion(theta)).unwrap();
                 if back.to_bits() != theta.to_bits() {
                     missed += 1;

@@ -368,7 +368,8 @@ impl Source {
     /// the laser's mounting from `/tf_static`), its odometry poses (from an `Odometry` topic or
     /// TF) and its reference poses interpolated at each scan's stamp between the two around
     /// it (in gaps of at most 0.5 s; [`Source::with_interpolated_reference`]), all in time
-    /// order.
+    /// order; at equal stamps, scans and odometry in the order the bag recorded them (a
+    /// converted CARMEN log: the log's order).
     ///
     /// # Errors
     /// [`PipelineError::Source`] for a log without scans; [`PipelineError::Eval`] for a
@@ -398,12 +399,18 @@ impl Source {
             beam_labels: false,
             truncated: None,
         };
-        let mut events: Vec<(f64, u8, SourceEvent)> =
-            log.odometry.into_iter().map(|o| (o.timestamp, 0, SourceEvent::Odometry(o))).collect();
+        // By stamp; at equal stamps in the order of the bag (as recorded).
+        let mut events: Vec<(f64, usize, SourceEvent)> = log
+            .odometry
+            .into_iter()
+            .zip(log.odometry_sequence)
+            .map(|(o, at)| (o.timestamp, at, SourceEvent::Odometry(o)))
+            .collect();
         events.extend(
             log.scans
                 .into_iter()
-                .map(|scan| (scan.timestamp, 1, SourceEvent::Scan(SourceScan::laser(scan)))),
+                .zip(log.scan_sequence)
+                .map(|(scan, at)| (scan.timestamp, at, SourceEvent::Scan(SourceScan::laser(scan)))),
         );
         events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let source = Self::from_events(info, events.into_iter().map(|(_, _, e)| e).collect());

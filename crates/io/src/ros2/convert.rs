@@ -183,7 +183,8 @@ pub fn carmen_to_bag(log: &CarmenLog, dir: impl AsRef<Path>) -> Result<Conversio
         "odometry from the poses of the laser lines (the log has no ODOM lines)".to_string()
     });
     // The mountings: one per laser, from its first scan; later scans that differ are counted.
-    let mut mounts: Vec<(&'static str, Pose2, usize)> = Vec::new();
+    // (frame, first mounting, scans that differ, largest difference in m and in rad)
+    let mut mounts: Vec<(&'static str, Pose2, usize, f64, f64)> = Vec::new();
     let mut out = Conversion { scans: 0, odometry: 0, static_transforms: 0, notes: Vec::new() };
     let mut wrote_statics = false;
     for record in &log.records {
@@ -200,18 +201,23 @@ pub fn carmen_to_bag(log: &CarmenLog, dir: impl AsRef<Path>) -> Result<Conversio
                     LaserKind::Rear => ("/scan_rear", "laser_rear"),
                     LaserKind::Front | LaserKind::Robot => ("/scan", "laser"),
                 };
+                let here = s.scan.robot_from_sensor;
                 match mounts.iter_mut().find(|m| m.0 == frame) {
-                    Some(m) if !same_mount(&m.1, &s.scan.robot_from_sensor) => m.2 += 1,
+                    Some(m) if !same_mount(&m.1, &here) => {
+                        m.2 += 1;
+                        m.3 = m.3.max((m.1.translation() - here.translation()).norm());
+                        m.4 = m.4.max(segslam_geometry::angle_diff(m.1.theta, here.theta).abs());
+                    }
                     Some(_) => {}
                     None => {
-                        mounts.push((frame, s.scan.robot_from_sensor, 0));
+                        mounts.push((frame, here, 0, 0.0, 0.0));
                         wrote_statics = false;
                     }
                 }
                 if !wrote_statics {
                     let transforms = mounts
                         .iter()
-                        .map(|(child, p, _)| TransformStampedMsg {
+                        .map(|(child, p, ..)| TransformStampedMsg {
                             header: Header { stamp: t, frame_id: "base_link".into() },
                             child_frame_id: (*child).into(),
                             transform: transform3(p),
@@ -237,12 +243,13 @@ pub fn carmen_to_bag(log: &CarmenLog, dir: impl AsRef<Path>) -> Result<Conversio
             }
         }
     }
-    for (frame, p, differ) in &mounts {
+    for (frame, p, differ, metres, radians) in &mounts {
         notes.push(format!("base_link -> {frame} on /tf_static: {p}"));
         if *differ > 0 {
             notes.push(format!(
-                "{differ} scans of {frame} had another mounting than the first (a bag has one \
-                 static transform): the first kept"
+                "{differ} scans of {frame} had another mounting than the first, by up to \
+                 {metres:.1e} m and {radians:.1e} rad (a bag has one static transform): the \
+                 first kept"
             ));
         }
     }

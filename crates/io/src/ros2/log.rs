@@ -106,6 +106,11 @@ pub struct Ros2Log {
     pub reference: Vec<StampedPose>,
     /// The laser's mounting on the robot (`base_link -> laser`).
     pub robot_from_sensor: Pose2,
+    /// Where each scan was in the bag (the index of its message): at equal stamps, scans and
+    /// odometry go in the order they were recorded.
+    pub scan_sequence: Vec<usize>,
+    /// Where each odometry pose was in the bag (the index of its message).
+    pub odometry_sequence: Vec<usize>,
     /// The topics used and what was assumed, in words.
     pub notes: Vec<String>,
 }
@@ -180,7 +185,9 @@ impl Ros2Log {
         let mut reference = Vec::new();
         // Static transforms: child -> (parent, transform).
         let mut statics: HashMap<String, (String, Pose2)> = HashMap::new();
-        for m in &bag.messages {
+        let mut scan_sequence = Vec::new();
+        let mut odometry_sequence = Vec::new();
+        for (index, m) in bag.messages.iter().enumerate() {
             let used = m.topic == scan_topic
                 || Some(&m.topic) == odom_topic.as_ref()
                 || Some(&m.topic) == reference_topic.as_ref()
@@ -196,13 +203,17 @@ impl Ros2Log {
                 bad(format!("topic {}, bag time {} ns: {what} not finite", m.topic, m.bag_time_ns))
             };
             match msg {
-                Some(Ros2Message::LaserScan(s)) if m.topic == scan_topic => raw_scans.push(s),
+                Some(Ros2Message::LaserScan(s)) if m.topic == scan_topic => {
+                    raw_scans.push(s);
+                    scan_sequence.push(index);
+                }
                 Some(Ros2Message::Odometry(o)) => {
                     let p = pose2(&o.pose).ok_or_else(|| not_finite("the pose"))?;
                     odometry.push(Odometry {
                         timestamp: o.header.stamp.seconds(),
                         reading: OdometryReading::Pose(p),
                     });
+                    odometry_sequence.push(index);
                 }
                 Some(Ros2Message::Pose(p)) => {
                     let pose = pose2(&p.pose).ok_or_else(|| not_finite("the pose"))?;
@@ -219,6 +230,7 @@ impl Ros2Log {
                                 timestamp: t.header.stamp.seconds(),
                                 reading: OdometryReading::Pose(p),
                             });
+                            odometry_sequence.push(index);
                         }
                     }
                 }
@@ -264,7 +276,7 @@ impl Ros2Log {
             .transpose()?
             .unwrap_or_default();
         let mut exact = 0;
-        let mut scans = raw_scans
+        let scans = raw_scans
             .iter()
             .map(|s| {
                 let ranges = s.ranges.iter().map(|r| widen(*r)).collect();
@@ -306,11 +318,30 @@ impl Ros2Log {
                 "{out_of_order} scans out of time order in the bag, sorted by stamp"
             ));
         }
-        scans.sort_by(|a, b| a.timestamp.total_cmp(&b.timestamp));
-        odometry.sort_by(|a, b| a.timestamp.total_cmp(&b.timestamp));
+        let (scans, scan_sequence) = by_stamp(scans, scan_sequence, |s| s.timestamp);
+        let (odometry, odometry_sequence) = by_stamp(odometry, odometry_sequence, |o| o.timestamp);
         reference.sort_by(|a, b| a.timestamp.total_cmp(&b.timestamp));
-        Ok(Self { scans, odometry, reference, robot_from_sensor, notes })
+        Ok(Self {
+            scans,
+            odometry,
+            reference,
+            robot_from_sensor,
+            scan_sequence,
+            odometry_sequence,
+            notes,
+        })
     }
+}
+
+/// `items` with their bag positions, sorted by stamp and, at equal stamps, by position.
+fn by_stamp<T>(
+    items: Vec<T>,
+    sequence: Vec<usize>,
+    stamp: impl Fn(&T) -> f64,
+) -> (Vec<T>, Vec<usize>) {
+    let mut both: Vec<(T, usize)> = items.into_iter().zip(sequence).collect();
+    both.sort_by(|a, b| stamp(&a.0).total_cmp(&stamp(&b.0)).then(a.1.cmp(&b.1)));
+    both.into_iter().unzip()
 }
 
 /// The topic of `msgtype` to use: the one named (which must exist with that type), else
