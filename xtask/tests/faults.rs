@@ -92,6 +92,40 @@ fn ctrl_c_stops_the_run_and_every_output_holds_the_steps_done() {
     }
 }
 
+/// A second Ctrl-C does not wait for the outputs: the process exits at once with 130.
+#[cfg(unix)]
+#[test]
+fn a_second_ctrl_c_aborts_at_once_with_130() {
+    let dir = scratch("sigint-twice");
+    let mut child = xtask()
+        .args(["run", "--sim", "floor-2", "--estimator", "ekf", "--quiet"])
+        .arg("--out")
+        .arg(&dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mcap = dir.join("run.mcap");
+    let start = Instant::now();
+    while std::fs::metadata(&mcap).map_or(0, |m| m.len()) < 300_000 {
+        assert!(start.elapsed() < Duration::from_secs(120), "the run never got under way");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before it was interrupted");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // The second signal 20 ms after the first (two at once merge into one pending signal),
+    // while the run is still writing its outputs (the pictures take longest).
+    let pid = child.id().to_string();
+    let twice = Command::new("sh")
+        .args(["-c", &format!("kill -INT {pid}; sleep 0.02; kill -INT {pid}")])
+        .status()
+        .unwrap();
+    assert!(twice.success());
+    let out = child.wait_with_output().unwrap();
+    let said = text(&out);
+    assert_eq!(out.status.code(), Some(130), "{said}");
+    assert!(said.contains("second interrupt: aborting without writing"), "{said}");
+}
+
 #[cfg(target_os = "linux")]
 #[test]
 fn a_full_disk_loses_only_the_files_it_could_not_write() {
