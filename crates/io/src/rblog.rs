@@ -132,6 +132,53 @@ pub fn read_rblog(path: impl AsRef<Path>) -> Result<RbLog, IoError> {
 /// As [`read_rblog`].
 pub fn read_rblog_from(reader: impl BufRead, label: &Path) -> Result<RbLog, IoError> {
     let mut log = RbLog::default();
+    parse(reader, label, &mut log)?;
+    if log.steps.is_empty() {
+        return Err(IoError::NoData { file: label.to_path_buf(), what: "no STEP lines".into() });
+    }
+    Ok(log)
+}
+
+/// Reads an rb-log as far as it is whole: a bad line or a read error (a gzip stream cut
+/// short) after the first complete step ends the log there, with the steps before the one
+/// in progress kept and where and why it stopped. Errors in the header (`NOISE`,
+/// `LANDMARK`) and logs without a complete step stay errors.
+///
+/// # Errors
+/// As [`read_rblog`], for a header that does not read or a log without a complete step.
+pub fn read_rblog_partial(
+    path: impl AsRef<Path>,
+) -> Result<(RbLog, Option<crate::carmen::Truncation>), IoError> {
+    let path = path.as_ref();
+    read_rblog_partial_from(open_maybe_gzip(path)?, path)
+}
+
+/// [`read_rblog_partial`] from a reader, naming it `label` in errors.
+///
+/// # Errors
+/// As [`read_rblog_partial`].
+pub fn read_rblog_partial_from(
+    reader: impl BufRead,
+    label: &Path,
+) -> Result<(RbLog, Option<crate::carmen::Truncation>), IoError> {
+    let mut log = RbLog::default();
+    let truncation = match parse(reader, label, &mut log) {
+        Ok(()) => None,
+        // The step in progress at the damage may lack lines: it goes too.
+        Err(e) if log.steps.len() > 1 => {
+            log.steps.pop();
+            Some(crate::carmen::Truncation { line: e.line().unwrap_or(0), error: e.to_string() })
+        }
+        Err(e) => return Err(e),
+    };
+    if log.steps.is_empty() {
+        return Err(IoError::NoData { file: label.to_path_buf(), what: "no STEP lines".into() });
+    }
+    Ok((log, truncation))
+}
+
+/// Reads the lines of an rb-log into `log`, stopping at the first bad one.
+fn parse(reader: impl BufRead, label: &Path, log: &mut RbLog) -> Result<(), IoError> {
     let mut landmark_ids = HashSet::new();
     for_each_data_line(reader, label, MAX_LINE, |line, n| {
         let keyword = line.split_ascii_whitespace().next().unwrap_or_default();
@@ -276,11 +323,7 @@ pub fn read_rblog_from(reader: impl BufRead, label: &Path) -> Result<RbLog, IoEr
             }
         }
         Ok(())
-    })?;
-    if log.steps.is_empty() {
-        return Err(IoError::NoData { file: label.to_path_buf(), what: "no STEP lines".into() });
-    }
-    Ok(log)
+    })
 }
 
 /// A landmark id: a non-negative integer.

@@ -577,3 +577,34 @@ fn tiny_mcap_schema_claiming_a_huge_name() {
     let e = McapRun::from_bytes(bytes, "channel.mcap", McapReadConfig::default()).unwrap_err();
     assert!(e.to_string().contains("channel metadata key: 3000000000 bytes claimed"), "{e}");
 }
+
+/// An rb-log damaged in the middle reads up to the damage with `read_rblog_partial`: the
+/// steps before the one in progress, and where and why; the strict reader refuses it.
+#[test]
+fn an_rblog_cut_in_the_middle_reads_to_the_cut() {
+    use segslam_io::rblog::{read_rblog_from, read_rblog_partial_from};
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../fixtures/rb/small-seed1.rblog");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let whole = read_rblog_from(text.as_bytes(), &path).unwrap();
+    // Damage the line of the 11th STEP's first OBS (or ODOM) line.
+    let lines: Vec<&str> = text.lines().collect();
+    let step = lines.iter().position(|l| l.starts_with("STEP 10")).unwrap();
+    let mut damaged = lines.clone();
+    damaged[step + 1] = "OBS 3 not-a-number 0.1";
+    let damaged = damaged.join("\n") + "\n";
+    let e = read_rblog_from(damaged.as_bytes(), &path).unwrap_err();
+    assert_eq!(e.line(), Some(step as u64 + 2), "{e}");
+    let (log, cut) = read_rblog_partial_from(damaged.as_bytes(), &path).unwrap();
+    let cut = cut.unwrap();
+    assert_eq!(cut.line, step as u64 + 2);
+    assert!(cut.error.contains("small-seed1.rblog") && cut.error.contains("not-a-number"), "{cut}");
+    assert_eq!(log.steps.len(), 10, "steps 0..=9 kept, the step in progress dropped");
+    assert_eq!(log.steps, whole.steps[..10].to_vec());
+    assert_eq!((log.noise, log.landmarks.len()), (whole.noise, whole.landmarks.len()));
+    // A cut in the header stays an error; a whole log reads with no cut.
+    let header = text.replacen("LANDMARK 1 ", "LANDMARK x ", 1);
+    assert!(read_rblog_partial_from(header.as_bytes(), &path).is_err());
+    let (again, none) = read_rblog_partial_from(text.as_bytes(), &path).unwrap();
+    assert!(none.is_none() && again.steps.len() == whole.steps.len());
+}

@@ -526,6 +526,14 @@ impl Source {
 }
 
 impl Source {
+    /// The same source, marked as read from an input cut short (`why`: where and why; the
+    /// run's summary reports it as `input_truncated`).
+    #[must_use]
+    pub fn with_truncation(mut self, why: impl Into<String>) -> Self {
+        self.info.truncated = Some(why.into());
+        self
+    }
+
     /// The same source with reference poses interpolated from `reference` (sorted by time,
     /// as [`segslam_io::ros2::Ros2Log`] gives them) at each scan's time: linearly between the
     /// two poses around it (the heading along the shorter arc), the pose itself at an equal

@@ -12,7 +12,7 @@ use segslam_geometry::OdometryNoise;
 use segslam_io::carmen::{CarmenConfig, CarmenLog};
 use segslam_io::datasets::{DATASETS, Dataset, data_root};
 use segslam_io::mcap::{McapReadConfig, McapRun};
-use segslam_io::rblog::read_rblog;
+use segslam_io::rblog::{read_rblog, read_rblog_partial};
 use segslam_io::relations::read_relations;
 use segslam_io::ros2::{Ros2Bag, Ros2Log};
 use segslam_io::simlog::SimulatedLogPaths;
@@ -245,7 +245,8 @@ fn dataset(args: &RunArgs, name: &str, registry: &Registry) -> Result<Prepared> 
 /// An rb-log: its own preset ([`RunConfig::range_bearing`]: the log's odometry noise, known
 /// correspondences unless `--assoc` says otherwise, the range-bearing EKF).
 fn rblog(args: &RunArgs, path: &Path, stem: String, registry: &Registry) -> Result<Prepared> {
-    let log = read_rblog(path)?;
+    let (log, cut) =
+        if args.strict { (read_rblog(path)?, None) } else { read_rblog_partial(path)? };
     let Some(noise) = log.noise else {
         bail!(
             "{}: no NOISE line: the run needs the odometry and sensor standard deviations",
@@ -254,8 +255,12 @@ fn rblog(args: &RunArgs, path: &Path, stem: String, registry: &Registry) -> Resu
     };
     let assoc = AssociatorConfig::from_name(args.assoc.as_deref().unwrap_or("known"))?;
     let config = base_config(args, RunConfig::range_bearing(noise.odometry, assoc), registry)?;
-    let source = Source::rblog(&log, stem)?;
+    let mut source = Source::rblog(&log, stem)?;
+    if let Some(t) = &cut {
+        source = source.with_truncation(t.to_string());
+    }
     let mut prepared = Prepared::new(source, config, registry);
+    prepared.notes.extend(cut.map(|t| format!("{}: input cut short, {t}", path.display())));
     prepared.landmarks.clone_from(&log.landmarks);
     prepared.notes.push(format!(
         "{}: {} steps, {} landmarks ({} observed), {} observations",
