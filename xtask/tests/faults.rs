@@ -42,20 +42,19 @@ fn text(out: &Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
 }
 
+/// A run of floor-2 (3287 scans, a minute or more in a debug build) into `dir`, returned
+/// once it is well under way: its recording has grown past 300 kB.
 #[cfg(unix)]
-#[test]
-fn ctrl_c_stops_the_run_and_every_output_holds_the_steps_done() {
-    let dir = scratch("sigint");
-    // floor-2: 3287 scans, a minute or more in a debug build; it is interrupted long before.
+fn floor_2_under_way(dir: &Path, extra: &[&str]) -> std::process::Child {
     let mut child = xtask()
-        .args(["run", "--sim", "floor-2", "--estimator", "ekf", "--quiet", "--no-plots"])
+        .args(["run", "--sim", "floor-2", "--estimator", "ekf", "--quiet"])
+        .args(extra)
         .arg("--out")
-        .arg(&dir)
+        .arg(dir)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // Wait until the run is well under way: the recording has grown past 300 kB.
     let mcap = dir.join("run.mcap");
     let start = Instant::now();
     while std::fs::metadata(&mcap).map_or(0, |m| m.len()) < 300_000 {
@@ -63,6 +62,15 @@ fn ctrl_c_stops_the_run_and_every_output_holds_the_steps_done() {
         assert!(child.try_wait().unwrap().is_none(), "the run ended before it was interrupted");
         std::thread::sleep(Duration::from_millis(50));
     }
+    child
+}
+
+#[cfg(unix)]
+#[test]
+fn ctrl_c_stops_the_run_and_every_output_holds_the_steps_done() {
+    let dir = scratch("sigint");
+    let child = floor_2_under_way(&dir, &["--no-plots"]);
+    let mcap = dir.join("run.mcap");
     let killed = Command::new("kill").arg("-INT").arg(child.id().to_string()).status().unwrap();
     assert!(killed.success());
     let out = child.wait_with_output().unwrap();
@@ -97,21 +105,7 @@ fn ctrl_c_stops_the_run_and_every_output_holds_the_steps_done() {
 #[test]
 fn a_second_ctrl_c_aborts_at_once_with_130() {
     let dir = scratch("sigint-twice");
-    let mut child = xtask()
-        .args(["run", "--sim", "floor-2", "--estimator", "ekf", "--quiet"])
-        .arg("--out")
-        .arg(&dir)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mcap = dir.join("run.mcap");
-    let start = Instant::now();
-    while std::fs::metadata(&mcap).map_or(0, |m| m.len()) < 300_000 {
-        assert!(start.elapsed() < Duration::from_secs(120), "the run never got under way");
-        assert!(child.try_wait().unwrap().is_none(), "the run ended before it was interrupted");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let child = floor_2_under_way(&dir, &[]);
     // The second signal 20 ms after the first (two at once merge into one pending signal),
     // while the run is still writing its outputs (the pictures take longest).
     let pid = child.id().to_string();

@@ -30,15 +30,82 @@ use super::prepare::Prepared;
 use crate::mapplot::{Labels, MapPicture};
 use crate::report::{Provenance, provenance, write_json};
 
-/// Records a run in MCAP: scans, odometry, estimates, reference, map snapshots.
-struct McapHook {
-    recorder: RunRecorder<BufWriter<File>>,
-    map_every: usize,
+/// What a recording of a run takes at each step: the MCAP recording (`run.mcap`) and the
+/// ROS 2 bag (`--ros2-out`) are both driven by [`RecordingHook`].
+trait Recording {
+    fn scan(&mut self, scan: &segslam_geometry::LaserScan) -> Result<(), segslam_io::IoError>;
+    fn odometry(&mut self, t: f64, pose: &Pose2) -> Result<(), segslam_io::IoError>;
+    fn estimate(
+        &mut self,
+        t: f64,
+        pose: &Pose2,
+        cov: &nalgebra::Matrix3<f64>,
+    ) -> Result<(), segslam_io::IoError>;
+    /// The reference pose, if the recording keeps one.
+    fn reference(&mut self, t: f64, pose: &Pose2) -> Result<(), segslam_io::IoError>;
+    fn map(&mut self, map: &MapSnapshot) -> Result<(), segslam_io::IoError>;
 }
 
-impl StepHook for McapHook {
+impl Recording for RunRecorder<BufWriter<File>> {
+    fn scan(&mut self, scan: &segslam_geometry::LaserScan) -> Result<(), segslam_io::IoError> {
+        RunRecorder::scan(self, scan)
+    }
+    fn odometry(&mut self, t: f64, pose: &Pose2) -> Result<(), segslam_io::IoError> {
+        RunRecorder::odometry(
+            self,
+            &Odometry { timestamp: t, reading: OdometryReading::Pose(*pose) },
+        )
+    }
+    fn estimate(
+        &mut self,
+        t: f64,
+        pose: &Pose2,
+        cov: &nalgebra::Matrix3<f64>,
+    ) -> Result<(), segslam_io::IoError> {
+        RunRecorder::estimate(self, t, pose, Some(cov))
+    }
+    fn reference(&mut self, t: f64, pose: &Pose2) -> Result<(), segslam_io::IoError> {
+        RunRecorder::reference(self, t, pose)
+    }
+    fn map(&mut self, map: &MapSnapshot) -> Result<(), segslam_io::IoError> {
+        RunRecorder::map(self, map)
+    }
+}
+
+impl Recording for Ros2Recorder {
+    fn scan(&mut self, scan: &segslam_geometry::LaserScan) -> Result<(), segslam_io::IoError> {
+        Ros2Recorder::scan(self, scan)
+    }
+    fn odometry(&mut self, t: f64, pose: &Pose2) -> Result<(), segslam_io::IoError> {
+        Ros2Recorder::odometry(self, t, pose)
+    }
+    fn estimate(
+        &mut self,
+        t: f64,
+        pose: &Pose2,
+        cov: &nalgebra::Matrix3<f64>,
+    ) -> Result<(), segslam_io::IoError> {
+        Ros2Recorder::estimate(self, t, pose, cov)
+    }
+    fn reference(&mut self, _t: f64, _pose: &Pose2) -> Result<(), segslam_io::IoError> {
+        Ok(())
+    }
+    fn map(&mut self, map: &MapSnapshot) -> Result<(), segslam_io::IoError> {
+        Ros2Recorder::map(self, map)
+    }
+}
+
+/// Records a run step by step: scans, odometry, estimates, reference, map snapshots every
+/// `map_every` steps (the final map and, for the bag, the path are added after the run).
+struct RecordingHook<R> {
+    recorder: R,
+    map_every: usize,
+    name: &'static str,
+}
+
+impl<R: Recording> StepHook for RecordingHook<R> {
     fn name(&self) -> &str {
-        "run.mcap"
+        self.name
     }
 
     fn on_step(&mut self, view: &StepView<'_>) -> Result<(), String> {
@@ -49,44 +116,12 @@ impl StepHook for McapHook {
             rec.scan(&view.scan.scan).map_err(|e| with_sources(&e))?;
         }
         if let Some(p) = r.odometry_pose {
-            rec.odometry(&Odometry { timestamp: r.timestamp, reading: OdometryReading::Pose(p) })
-                .map_err(|e| with_sources(&e))?;
-        }
-        rec.estimate(r.timestamp, &r.robot, Some(&r.robot_cov)).map_err(|e| with_sources(&e))?;
-        if let Some(p) = r.reference {
-            rec.reference(r.timestamp, &p).map_err(|e| with_sources(&e))?;
-        }
-        if self.map_every > 0 && r.index.is_multiple_of(self.map_every) {
-            let map = map_snapshot(&view.estimator.features(), r.timestamp)
-                .map_err(|e| with_sources(&e))?;
-            rec.map(&map).map_err(|e| with_sources(&e))?;
-        }
-        Ok(())
-    }
-}
-
-/// Records a run as a ROS 2 bag: scans, odometry, estimates, map snapshots; the path and
-/// the final map are added after the run.
-struct Ros2Hook {
-    recorder: Ros2Recorder,
-    map_every: usize,
-}
-
-impl StepHook for Ros2Hook {
-    fn name(&self) -> &str {
-        "ROS 2 bag"
-    }
-
-    fn on_step(&mut self, view: &StepView<'_>) -> Result<(), String> {
-        let r = view.record;
-        let rec = &mut self.recorder;
-        if !view.scan.scan.is_empty() {
-            rec.scan(&view.scan.scan).map_err(|e| with_sources(&e))?;
-        }
-        if let Some(p) = r.odometry_pose {
             rec.odometry(r.timestamp, &p).map_err(|e| with_sources(&e))?;
         }
         rec.estimate(r.timestamp, &r.robot, &r.robot_cov).map_err(|e| with_sources(&e))?;
+        if let Some(p) = r.reference {
+            rec.reference(r.timestamp, &p).map_err(|e| with_sources(&e))?;
+        }
         if self.map_every > 0 && r.index.is_multiple_of(self.map_every) {
             let map = map_snapshot(&view.estimator.features(), r.timestamp)
                 .map_err(|e| with_sources(&e))?;
@@ -377,7 +412,13 @@ pub(crate) fn execute_with(
     let mut mcap = None;
     if outputs.mcap {
         match RunRecorder::create(&mcap_path, RecorderConfig::default()) {
-            Ok(recorder) => mcap = Some(McapHook { recorder, map_every: outputs.map_every }),
+            Ok(recorder) => {
+                mcap = Some(RecordingHook {
+                    recorder,
+                    map_every: outputs.map_every,
+                    name: "run.mcap",
+                });
+            }
             Err(e) => written.attempt("run.mcap", Err(e.into())),
         }
     }
@@ -385,7 +426,13 @@ pub(crate) fn execute_with(
     let ros2_name = outputs.ros2_out.as_ref().map(|p| p.display().to_string());
     if let (Some(path), Some(name)) = (&outputs.ros2_out, &ros2_name) {
         match Ros2Recorder::create(path) {
-            Ok(recorder) => ros2 = Some(Ros2Hook { recorder, map_every: outputs.map_every }),
+            Ok(recorder) => {
+                ros2 = Some(RecordingHook {
+                    recorder,
+                    map_every: outputs.map_every,
+                    name: "ROS 2 bag",
+                });
+            }
             Err(e) => written.attempt(name, Err(e.into())),
         }
     }
