@@ -71,6 +71,20 @@ impl Pose2 {
         )
     }
 
+    /// The pose a fraction `s` of the way from `self` to `other`: positions linearly, the
+    /// heading along the shorter arc (wrapped); `s = 0` gives `self`'s position and heading
+    /// (wrapped).
+    #[inline]
+    #[must_use]
+    pub fn interpolate(&self, other: &Self, s: f64) -> Self {
+        let dtheta = crate::wrap_angle(other.theta - self.theta);
+        Self::new(
+            self.x + s * (other.x - self.x),
+            self.y + s * (other.y - self.y),
+            crate::wrap_angle(self.theta + s * dtheta),
+        )
+    }
+
     /// Inversion `x_BA = ⊖x_AB`.
     #[inline]
     #[must_use]

@@ -587,15 +587,7 @@ fn interpolate(poses: &[StampedPose], t: f64, max_gap: f64) -> Option<Pose2> {
     if span > max_gap {
         return None;
     }
-    let s = (t - a.timestamp) / span;
-    let (pa, pb) = (a.pose, b.pose);
-    Some(Pose2::new(
-        pa.x + s * (pb.x - pa.x),
-        pa.y + s * (pb.y - pa.y),
-        segslam_geometry::wrap_angle(
-            pa.theta + s * segslam_geometry::angle_diff(pb.theta, pa.theta),
-        ),
-    ))
+    Some(a.pose.interpolate(&b.pose, (t - a.timestamp) / span))
 }
 
 /// A label for every segment of a world: colinear pieces (the pieces of one wall between

@@ -278,13 +278,7 @@ fn odometry_at(log: &Ros2Log, t: f64) -> Option<Pose2> {
     if span <= 0.0 {
         return Some(pb);
     }
-    let s = (t - a.timestamp) / span;
-    let dtheta = segslam_geometry::wrap_angle(pb.theta - pa.theta);
-    Some(Pose2::new(
-        pa.x + s * (pb.x - pa.x),
-        pa.y + s * (pb.y - pa.y),
-        segslam_geometry::wrap_angle(pa.theta + s * dtheta),
-    ))
+    Some(pa.interpolate(&pb, (t - a.timestamp) / span))
 }
 
 /// Writes a bag read as a laser log as a CARMEN log at `path` (gzipped if it ends in `.gz`):
