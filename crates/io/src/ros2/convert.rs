@@ -66,7 +66,7 @@ fn same_mount(a: &Pose2, b: &Pose2) -> bool {
         && segslam_geometry::wrap_angle(a.theta - b.theta).abs() <= 1e-9
 }
 
-fn bag_ns(t: Time) -> u64 {
+pub(crate) fn bag_ns(t: Time) -> u64 {
     u64::try_from(t.nanos()).unwrap_or(0)
 }
 

@@ -18,7 +18,7 @@ use nalgebra::Matrix3;
 use segslam_eval::StampedPose;
 use segslam_geometry::{LaserScan, Pose2};
 
-use super::convert::{odometry_msg, scan_msg, transform3};
+use super::convert::{bag_ns as ns, odometry_msg, scan_msg, transform3};
 use super::msgs::{
     Header, MarkerMsg, PathMsg, PoseStampedMsg, Ros2Message, Time, TransformStampedMsg,
 };
@@ -38,10 +38,6 @@ fn stamp(t: f64, what: &str) -> Result<Time, IoError> {
         what: what.to_string(),
         why: format!("time {t} s is not a ROS 2 stamp from the epoch (finite, 0 to 2^31 s)"),
     })
-}
-
-fn ns(t: Time) -> u64 {
-    u64::try_from(t.nanos()).unwrap_or(0)
 }
 
 fn header(stamp: Time, frame: &str) -> Header {
