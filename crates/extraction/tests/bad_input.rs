@@ -226,3 +226,64 @@ fn bad_configurations_name_the_parameter() {
         );
     }
 }
+
+/// A full-circle scan of `n` beams in a 0.6 x 8.975 m room (the sensor at its centre), with
+/// `comb`: every 48 beams, 31 read 2.5 cm short and three no return (the pattern of the
+/// fuzzer's input that made the split cut one point at a time off a 94 000-point piece).
+fn comb_room(n: usize, comb: bool) -> LaserScan {
+    let inc = 2.0 * std::f64::consts::PI / n as f64;
+    let ranges = (0..n)
+        .map(|i| {
+            let a = i as f64 * inc;
+            let (c, s) = (a.cos().abs().max(1e-9), a.sin().abs().max(1e-9));
+            let wall = (0.3 / c).min(4.4875 / s);
+            match (comb, i % 48) {
+                (true, 9 | 10 | 13) => f64::NAN,
+                (true, 15..=45) => wall - 0.025,
+                _ => wall,
+            }
+        })
+        .collect();
+    LaserScan::uniform(0.0, 0.0, inc, ranges, 0.05, 30.0, Pose2::IDENTITY).expect("valid scan")
+}
+
+/// The split's work is bounded: a scan built to make it quadratic runs out of its budget,
+/// and the unsplit rest is left out as `split-budget` (not reported as lines), every beam
+/// still accounted for. (The fuzzer's input, 100 000 beams of this pattern: 2.9 s in release
+/// without the budget, 0.26 s with it.)
+#[test]
+fn a_scan_built_to_make_the_split_quadratic_is_cut_short_and_says_so() {
+    let n = 20_000;
+    let extractor = Extractor::new(ExtractionConfig::for_beam_count(n)).expect("preset");
+    let ex = extractor.extract(&comb_room(n, true));
+    assert_accounted(&ex);
+    let budget: usize = ex
+        .diagnostics
+        .rejected_pieces
+        .iter()
+        .filter(|p| p.reason == PieceRejection::SplitBudget)
+        .map(|p| p.num_points)
+        .sum();
+    assert!(budget > n / 2, "most of the comb is left unsplit: {budget} of {n}");
+    for (k, s) in ex.segments.iter().enumerate() {
+        let labelled =
+            ex.diagnostics.labels.iter().filter(|l| **l == BeamLabel::Segment(k)).count();
+        assert_eq!(labelled, s.num_points, "segment {k}");
+    }
+}
+
+/// The budget is not reached by a large clean scan: 100 000 beams of the same room without
+/// the comb give its four walls.
+#[test]
+fn a_large_clean_scan_stays_within_the_split_budget() {
+    let n = 100_000;
+    let extractor = Extractor::new(ExtractionConfig::for_beam_count(n)).expect("preset");
+    let ex = extractor.extract(&comb_room(n, false));
+    assert_accounted(&ex);
+    assert!(
+        ex.diagnostics.rejected_pieces.iter().all(|p| p.reason != PieceRejection::SplitBudget),
+        "{:?}",
+        ex.diagnostics.rejected_pieces
+    );
+    assert_eq!(ex.segments.len(), 4, "the four walls");
+}

@@ -19,6 +19,9 @@ impl Extractor {
         let mut moved = 0;
         for i in 0..pieces.len().saturating_sub(1) {
             let (mut a, mut b) = (pieces[i], pieces[i + 1]);
+            if a.left_out.is_some() || b.left_out.is_some() {
+                continue;
+            }
             let mut changed = false;
             for _ in 0..MAX_BOUNDARY_MOVES {
                 let (last, first) = (w.p[a.e - 1], w.p[b.s]);
@@ -73,6 +76,8 @@ impl Extractor {
                 && cur.e - cur.s >= 4
                 && next.e - next.s >= 4
                 && next.s == cur.e
+                && cur.left_out.is_none()
+                && next.left_out.is_none()
             {
                 let ambiguous = |k: usize, own: &Piece, other: &Piece| {
                     self.point_to_rest(w, own, k) < gate && self.point_to_line(w, other, k) < gate
@@ -107,6 +112,10 @@ impl Extractor {
         let mut out = Vec::with_capacity(pieces.len());
         for piece in pieces.iter() {
             let mut cur = *piece;
+            if cur.left_out.is_some() {
+                out.push(cur);
+                continue;
+            }
             let (mut head, mut tail) = (Vec::new(), Vec::new());
             for _ in 0..MAX_TRIMMED_PER_END {
                 if cur.e - cur.s <= self.config.min_points.max(3)

@@ -40,6 +40,9 @@ pub enum PieceRejection {
     /// An end point of a piece that does not fit the rest of its line (an outlier, a point
     /// of another object).
     Outlier,
+    /// Part of a cluster whose split needed more work than its budget (a scan built to make
+    /// the split quadratic): left unsplit, so not known to be a line.
+    SplitBudget,
 }
 
 /// What became of one beam.

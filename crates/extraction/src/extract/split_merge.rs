@@ -1,12 +1,15 @@
 //! The recursive split of each cluster (at corners, and around points that break its
 //! straightness) and the greedy chi-square merge of adjacent colinear pieces.
 
+use std::cmp::{Ordering, Reverse};
+use std::collections::BinaryHeap;
+
 use nalgebra::Vector2;
 use segslam_geometry::angle_diff;
 
 use super::stats::{mahalanobis2, slide};
 use super::work::{Piece, Work};
-use super::{Extractor, MIN_LINE_POINTS, ScanDiagnostics};
+use super::{Extractor, MIN_LINE_POINTS, PieceRejection, ScanDiagnostics};
 
 impl Extractor {
     /// Split every cluster recursively, then merge adjacent colinear pieces. One list of
@@ -22,8 +25,13 @@ impl Extractor {
             .map(|&(s, e)| {
                 let mut ranges = Vec::new();
                 diag.num_splits += self.split(w, s, e, &mut ranges);
-                let mut pieces: Vec<Piece> =
-                    ranges.iter().map(|&(s, e)| self.piece(w, s, e)).collect();
+                let mut pieces: Vec<Piece> = ranges
+                    .iter()
+                    .map(|&(s, e, done)| {
+                        let piece = self.piece(w, s, e);
+                        if done { piece } else { piece.left_out(PieceRejection::SplitBudget) }
+                    })
+                    .collect();
                 diag.num_merges += self.merge(w, &mut pieces);
                 pieces
             })
@@ -31,12 +39,25 @@ impl Extractor {
     }
 
     /// Recursive split at the point farthest from the chord. Appends the pieces of `s..e` to
-    /// `out` in order; every point goes to exactly one piece. Returns the number of splits.
-    fn split(&self, w: &Work, s: usize, e: usize, out: &mut Vec<(usize, usize)>) -> usize {
+    /// `out` in order, each with whether it was split to the end (`false`: the cluster ran
+    /// out of [`split_budget`] first); every point goes to exactly one piece. Returns the
+    /// number of splits.
+    fn split(&self, w: &Work, s: usize, e: usize, out: &mut Vec<(usize, usize, bool)>) -> usize {
         let mut splits = 0;
+        let budget = split_budget(e - s);
+        let mut work = 0;
         let mut stack = vec![(s, e)];
         while let Some((s, e)) = stack.pop() {
             if e - s >= 3 {
+                work += e - s;
+                if work > budget {
+                    // Out of budget: what is left unsplit is not known to be lines.
+                    out.push((s, e, false));
+                    while let Some((s, e)) = stack.pop() {
+                        out.push((s, e, e - s < 3));
+                    }
+                    break;
+                }
                 let (a, b) = (w.p[s], w.p[e - 1]);
                 let chord = b - a;
                 let length = chord.norm();
@@ -88,8 +109,9 @@ impl Extractor {
                     continue;
                 }
             }
-            out.push((s, e));
+            out.push((s, e, true));
         }
+        out.sort_unstable_by_key(|&(s, _, _)| s);
         splits
     }
 
@@ -139,6 +161,9 @@ impl Extractor {
     /// [`MIN_LINE_POINTS`] points, whose direction means nothing, by the distances of its
     /// points from the other's line (1 dof each).
     fn merge_statistic(&self, w: &Work, a: &Piece, b: &Piece) -> Option<f64> {
+        if a.left_out.is_some() || b.left_out.is_some() {
+            return None;
+        }
         let small = |p: &Piece| p.e - p.s < MIN_LINE_POINTS;
         if small(a) || small(b) {
             let (few, line) = if small(a) { (a, b) } else { (b, a) };
@@ -171,7 +196,8 @@ impl Extractor {
     /// `b` are lines.
     fn can_bridge(&self, w: &Work, a: &Piece, middle: &Piece, b: &Piece) -> bool {
         let Some((fa, _)) = a.fit else { return false };
-        middle.e - middle.s < self.config.min_points
+        middle.left_out.is_none()
+            && middle.e - middle.s < self.config.min_points
             && a.e - a.s >= MIN_LINE_POINTS
             && b.e - b.s >= MIN_LINE_POINTS
             && (middle.s..middle.e)
@@ -182,35 +208,82 @@ impl Extractor {
     /// small to be a segment when the lines on both sides of it pass the 2-dof test
     /// ([`Extractor::can_bridge`]): a wall is not broken by one bad reading. Returns the
     /// number of merges.
+    ///
+    /// The candidates wait in a heap ordered by (statistic, position, span), so that each
+    /// merge costs O(log n) and recomputes only the candidates that involve the merged piece
+    /// (a rescan of every pair after every merge is quadratic: 34 500 merges of a
+    /// 94 000-point cluster took 6 s). The order is the rescan's: the smallest statistic
+    /// first, ties to the leftmost pair, a pair before a bridge.
     fn merge(&self, w: &Work, pieces: &mut Vec<Piece>) -> usize {
-        let mut merges = 0;
-        loop {
-            // (first piece, pieces merged, normalised statistic)
-            let mut best: Option<(usize, usize, f64)> = None;
-            let mut consider = |i: usize, span: usize, stat: Option<f64>| {
-                if let Some(s) = stat
-                    && s < 1.0
-                    && best.is_none_or(|b| s < b.2)
-                {
-                    best = Some((i, span, s));
-                }
-            };
-            for i in 0..pieces.len().saturating_sub(1) {
-                consider(i, 2, self.merge_statistic(w, &pieces[i], &pieces[i + 1]));
-                if i + 2 < pieces.len()
-                    && self.can_bridge(w, &pieces[i], &pieces[i + 1], &pieces[i + 2])
-                {
-                    consider(i, 3, self.merge_statistic(w, &pieces[i], &pieces[i + 2]));
-                }
-            }
-            let Some((i, span, _)) = best else { break };
-            pieces[i] = self.piece(w, pieces[i].s, pieces[i + span - 1].e);
-            pieces.drain(i + 1..i + span);
-            merges += 1;
+        let n = pieces.len();
+        if n < 2 {
+            return 0;
         }
+        let mut list = PieceList::new(pieces.len());
+        let mut heap = BinaryHeap::new();
+        for i in 0..n {
+            self.push_candidates(w, pieces, &list, i, [2, 3], &mut heap);
+        }
+        let mut merges = 0;
+        while let Some(Reverse(c)) = heap.pop() {
+            if !list.is_current(&c) {
+                continue;
+            }
+            let first = c.ids[0];
+            let last = c.ids[c.span - 1];
+            pieces[first] = self.piece(w, pieces[first].s, pieces[last].e);
+            list.absorb(first, c.span);
+            merges += 1;
+            // Every candidate that involves the new piece: as the third, second or first.
+            let p = list.prev[first];
+            if let Some(p) = p {
+                if let Some(pp) = list.prev[p] {
+                    self.push_candidates(w, pieces, &list, pp, [3, 0], &mut heap);
+                }
+                self.push_candidates(w, pieces, &list, p, [2, 3], &mut heap);
+            }
+            self.push_candidates(w, pieces, &list, first, [2, 3], &mut heap);
+        }
+        let mut kept = Vec::with_capacity(n - merges);
+        let mut at = Some(0);
+        while let Some(i) = at {
+            kept.push(pieces[i]);
+            at = list.next[i];
+        }
+        *pieces = kept;
         merges
     }
 
+    /// Push the merge candidates that start at piece `i` with the given spans (2: `i` and
+    /// the next; 3: `i` and the one after the next, bridged; 0: none) whose statistic is
+    /// below 1.
+    fn push_candidates(
+        &self,
+        w: &Work,
+        pieces: &[Piece],
+        list: &PieceList,
+        i: usize,
+        spans: [usize; 2],
+        heap: &mut BinaryHeap<Reverse<Candidate>>,
+    ) {
+        let Some(j) = list.next[i] else { return };
+        let k = list.next[j];
+        for span in spans {
+            let (stat, ids) = match (span, k) {
+                (2, _) => (self.merge_statistic(w, &pieces[i], &pieces[j]), [i, j, j]),
+                (3, Some(k)) if self.can_bridge(w, &pieces[i], &pieces[j], &pieces[k]) => {
+                    (self.merge_statistic(w, &pieces[i], &pieces[k]), [i, j, k])
+                }
+                _ => continue,
+            };
+            if let Some(stat) = stat
+                && stat < 1.0
+            {
+                let versions = ids.map(|id| list.version[id]);
+                heap.push(Reverse(Candidate { stat, start: pieces[i].s, span, ids, versions }));
+            }
+        }
+    }
     /// For a closed contour: if the first and last pieces continue each other across the
     /// seam, the rotation that starts the contour at the first piece's end (a corner).
     pub(super) fn seam_rotation(&self, w: &Work, pieces: &[Vec<Piece>]) -> Option<usize> {
@@ -221,5 +294,94 @@ impl Extractor {
         let (first, last) = (cluster[0], cluster[cluster.len() - 1]);
         let s = self.merge_statistic(w, &last, &first)?;
         (s < 1.0).then_some(first.e)
+    }
+}
+
+/// Work allowed to the split of a cluster of `n` points, in points visited:
+/// `16 n (log2 n + 1)`. A split that halves its pieces visits about `n (log2 n + 1)`; one
+/// that cuts a point at a time off a long piece visits `n²/2`, and a scan built for it (the
+/// fuzzer's, 94 000 points) took 3 s. The most the real logs and the simulated worlds use is
+/// 2.8 times the halving cost (mit-csail), so the budget is never reached on a real scan.
+fn split_budget(n: usize) -> usize {
+    let log2 = n.max(1).ilog2() as usize;
+    16usize.saturating_mul(n).saturating_mul(log2 + 1)
+}
+
+/// A merge candidate: pieces `ids[..span]` (adjacent, in order), as they were when it was
+/// computed (`versions`).
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    stat: f64,
+    /// The first piece's first point: the position, for the order of ties.
+    start: usize,
+    span: usize,
+    ids: [usize; 3],
+    versions: [u32; 3],
+}
+
+impl Candidate {
+    fn key(&self) -> (f64, usize, usize) {
+        (self.stat, self.start, self.span)
+    }
+}
+
+impl PartialEq for Candidate {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other).is_eq()
+    }
+}
+
+impl Eq for Candidate {}
+
+impl PartialOrd for Candidate {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for Candidate {
+    fn cmp(&self, other: &Self) -> Ordering {
+        let ((a, sa, na), (b, sb, nb)) = (self.key(), other.key());
+        a.total_cmp(&b).then(sa.cmp(&sb)).then(na.cmp(&nb))
+    }
+}
+
+/// The pieces of a cluster as a doubly linked list, with a version per piece that a merge
+/// bumps, so that stale candidates are recognised when they come out of the heap.
+struct PieceList {
+    next: Vec<Option<usize>>,
+    prev: Vec<Option<usize>>,
+    version: Vec<u32>,
+    alive: Vec<bool>,
+}
+
+impl PieceList {
+    fn new(n: usize) -> Self {
+        Self {
+            next: (0..n).map(|i| (i + 1 < n).then_some(i + 1)).collect(),
+            prev: (0..n).map(|i| i.checked_sub(1)).collect(),
+            version: vec![0; n],
+            alive: vec![true; n],
+        }
+    }
+
+    /// Whether every piece of `c` is still there as it was.
+    fn is_current(&self, c: &Candidate) -> bool {
+        (0..c.span).all(|k| self.alive[c.ids[k]] && self.version[c.ids[k]] == c.versions[k])
+    }
+
+    /// Piece `first` takes the place of itself and the `span - 1` pieces after it.
+    fn absorb(&mut self, first: usize, span: usize) {
+        let mut after = self.next[first];
+        for _ in 1..span {
+            let Some(gone) = after else { break };
+            self.alive[gone] = false;
+            after = self.next[gone];
+        }
+        self.next[first] = after;
+        if let Some(a) = after {
+            self.prev[a] = Some(first);
+        }
+        self.version[first] += 1;
     }
 }
