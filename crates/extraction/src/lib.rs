@@ -63,9 +63,13 @@
 //!    is placed where two TLS lines fit best near it (the farthest point alone misplaces a
 //!    corner that is a point or two from the piece's end). A piece whose residuals fail a
 //!    χ² test of straightness (`Σ e²/v` against `χ²(n − 2)` at 99.9 %) has its worst point
-//!    cut out (an outlier; a pillar's arc is split down to nothing).
+//!    cut out (an outlier; a pillar's arc is split down to nothing). The split of a cluster
+//!    of `n` points may visit at most `16 n (log2 n + 1)` points (no real scan comes near);
+//!    what a scan built to make it quadratic leaves unsplit is left out as
+//!    [`PieceRejection::SplitBudget`], never reported as lines.
 //! 5. **Merge**: adjacent pieces whose lines agree (χ² test, 2 dof, on offset and wrapped angle
-//!    where they meet, at 99.9 %) are merged, the most compatible first; pieces of one or two
+//!    where they meet, at 99.9 %) are merged, the most compatible first (candidates in a
+//!    heap: O(n log n)); pieces of one or two
 //!    points are tested point by point; an outlier piece between two compatible lines is
 //!    bridged, so one bad reading does not break a wall.
 //! 6. **Boundaries**: points move across a boundary to the line they are closer to (compared
