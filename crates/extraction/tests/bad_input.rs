@@ -247,6 +247,25 @@ fn comb_room(n: usize, comb: bool) -> LaserScan {
     LaserScan::uniform(0.0, 0.0, inc, ranges, 0.05, 30.0, Pose2::IDENTITY).expect("valid scan")
 }
 
+/// The extraction of [`comb_room`] with the preset for its beam count, every beam accounted
+/// for.
+fn extract_comb_room(n: usize, comb: bool) -> segslam_extraction::Extraction {
+    let extractor = Extractor::new(ExtractionConfig::for_beam_count(n)).expect("preset");
+    let ex = extractor.extract(&comb_room(n, comb));
+    assert_accounted(&ex);
+    ex
+}
+
+/// Points left out because the split ran out of its budget.
+fn left_unsplit(ex: &segslam_extraction::Extraction) -> usize {
+    ex.diagnostics
+        .rejected_pieces
+        .iter()
+        .filter(|p| p.reason == PieceRejection::SplitBudget)
+        .map(|p| p.num_points)
+        .sum()
+}
+
 /// The split's work is bounded: a scan built to make it quadratic runs out of its budget,
 /// and the unsplit rest is left out as `split-budget` (not reported as lines), every beam
 /// still accounted for. (The fuzzer's input, 100 000 beams of this pattern: 2.9 s in release
@@ -254,16 +273,8 @@ fn comb_room(n: usize, comb: bool) -> LaserScan {
 #[test]
 fn a_scan_built_to_make_the_split_quadratic_is_cut_short_and_says_so() {
     let n = 20_000;
-    let extractor = Extractor::new(ExtractionConfig::for_beam_count(n)).expect("preset");
-    let ex = extractor.extract(&comb_room(n, true));
-    assert_accounted(&ex);
-    let budget: usize = ex
-        .diagnostics
-        .rejected_pieces
-        .iter()
-        .filter(|p| p.reason == PieceRejection::SplitBudget)
-        .map(|p| p.num_points)
-        .sum();
+    let ex = extract_comb_room(n, true);
+    let budget = left_unsplit(&ex);
     assert!(budget > n / 2, "most of the comb is left unsplit: {budget} of {n}");
     for (k, s) in ex.segments.iter().enumerate() {
         let labelled =
@@ -277,13 +288,7 @@ fn a_scan_built_to_make_the_split_quadratic_is_cut_short_and_says_so() {
 #[test]
 fn a_large_clean_scan_stays_within_the_split_budget() {
     let n = 100_000;
-    let extractor = Extractor::new(ExtractionConfig::for_beam_count(n)).expect("preset");
-    let ex = extractor.extract(&comb_room(n, false));
-    assert_accounted(&ex);
-    assert!(
-        ex.diagnostics.rejected_pieces.iter().all(|p| p.reason != PieceRejection::SplitBudget),
-        "{:?}",
-        ex.diagnostics.rejected_pieces
-    );
+    let ex = extract_comb_room(n, false);
+    assert_eq!(left_unsplit(&ex), 0, "{:?}", ex.diagnostics.rejected_pieces);
     assert_eq!(ex.segments.len(), 4, "the four walls");
 }
