@@ -56,6 +56,8 @@ impl Extractor {
                     while let Some((s, e)) = stack.pop() {
                         out.push((s, e, e - s < 3));
                     }
+                    // The stack holds its pieces last first.
+                    out.sort_unstable_by_key(|&(s, _, _)| s);
                     break;
                 }
                 let (a, b) = (w.p[s], w.p[e - 1]);
@@ -111,7 +113,6 @@ impl Extractor {
             }
             out.push((s, e, true));
         }
-        out.sort_unstable_by_key(|&(s, _, _)| s);
         splits
     }
 
@@ -219,10 +220,10 @@ impl Extractor {
         if n < 2 {
             return 0;
         }
-        let mut list = PieceList::new(pieces.len());
+        let mut list = PieceList::new(n);
         let mut heap = BinaryHeap::new();
         for i in 0..n {
-            self.push_candidates(w, pieces, &list, i, [2, 3], &mut heap);
+            self.push_candidates(w, pieces, &list, i, &[2, 3], &mut heap);
         }
         let mut merges = 0;
         while let Some(Reverse(c)) = heap.pop() {
@@ -235,14 +236,13 @@ impl Extractor {
             list.absorb(first, c.span);
             merges += 1;
             // Every candidate that involves the new piece: as the third, second or first.
-            let p = list.prev[first];
-            if let Some(p) = p {
+            if let Some(p) = list.prev[first] {
                 if let Some(pp) = list.prev[p] {
-                    self.push_candidates(w, pieces, &list, pp, [3, 0], &mut heap);
+                    self.push_candidates(w, pieces, &list, pp, &[3], &mut heap);
                 }
-                self.push_candidates(w, pieces, &list, p, [2, 3], &mut heap);
+                self.push_candidates(w, pieces, &list, p, &[2, 3], &mut heap);
             }
-            self.push_candidates(w, pieces, &list, first, [2, 3], &mut heap);
+            self.push_candidates(w, pieces, &list, first, &[2, 3], &mut heap);
         }
         let mut kept = Vec::with_capacity(n - merges);
         let mut at = Some(0);
@@ -255,20 +255,19 @@ impl Extractor {
     }
 
     /// Push the merge candidates that start at piece `i` with the given spans (2: `i` and
-    /// the next; 3: `i` and the one after the next, bridged; 0: none) whose statistic is
-    /// below 1.
+    /// the next; 3: `i` and the one after the next, bridged) whose statistic is below 1.
     fn push_candidates(
         &self,
         w: &Work,
         pieces: &[Piece],
         list: &PieceList,
         i: usize,
-        spans: [usize; 2],
+        spans: &[usize],
         heap: &mut BinaryHeap<Reverse<Candidate>>,
     ) {
         let Some(j) = list.next[i] else { return };
         let k = list.next[j];
-        for span in spans {
+        for &span in spans {
             let (stat, ids) = match (span, k) {
                 (2, _) => (self.merge_statistic(w, &pieces[i], &pieces[j]), [i, j, j]),
                 (3, Some(k)) if self.can_bridge(w, &pieces[i], &pieces[j], &pieces[k]) => {
@@ -284,6 +283,7 @@ impl Extractor {
             }
         }
     }
+
     /// For a closed contour: if the first and last pieces continue each other across the
     /// seam, the rotation that starts the contour at the first piece's end (a corner).
     pub(super) fn seam_rotation(&self, w: &Work, pieces: &[Vec<Piece>]) -> Option<usize> {
@@ -347,12 +347,12 @@ impl Ord for Candidate {
 }
 
 /// The pieces of a cluster as a doubly linked list, with a version per piece that a merge
-/// bumps, so that stale candidates are recognised when they come out of the heap.
+/// bumps (of the merged piece and of the pieces it absorbed), so that stale candidates are
+/// recognised when they come out of the heap.
 struct PieceList {
     next: Vec<Option<usize>>,
     prev: Vec<Option<usize>>,
     version: Vec<u32>,
-    alive: Vec<bool>,
 }
 
 impl PieceList {
@@ -361,13 +361,12 @@ impl PieceList {
             next: (0..n).map(|i| (i + 1 < n).then_some(i + 1)).collect(),
             prev: (0..n).map(|i| i.checked_sub(1)).collect(),
             version: vec![0; n],
-            alive: vec![true; n],
         }
     }
 
     /// Whether every piece of `c` is still there as it was.
     fn is_current(&self, c: &Candidate) -> bool {
-        (0..c.span).all(|k| self.alive[c.ids[k]] && self.version[c.ids[k]] == c.versions[k])
+        (0..c.span).all(|k| self.version[c.ids[k]] == c.versions[k])
     }
 
     /// Piece `first` takes the place of itself and the `span - 1` pieces after it.
@@ -375,7 +374,7 @@ impl PieceList {
         let mut after = self.next[first];
         for _ in 1..span {
             let Some(gone) = after else { break };
-            self.alive[gone] = false;
+            self.version[gone] += 1;
             after = self.next[gone];
         }
         self.next[first] = after;
