@@ -69,6 +69,20 @@ pub struct EkfConfig {
     /// keeps its heading less well with it (`tests/end_to_end.rs`), since its constraints
     /// to the old walls gave the copies' heading information back.
     pub guard_unpaired_scans: bool,
+    /// A second recovery of a scan of which nothing paired, under
+    /// [`guard_unpaired_scans`](Self::guard_unpaired_scans), when the first found none: the
+    /// associator runs again with the robot's covariance inflated by this factor squared
+    /// (`P_RR ← k² P_RR`, cross terms kept: a robot `k` times as uncertain as it believes),
+    /// and its pairings are taken if there are at least two (the correction then uses the
+    /// filter's own covariance). Most scans of which nothing pairs come after one large
+    /// odometry error, the robot 3-5 σ off; without this their walls are mapped again and
+    /// the error is locked in. 1: off (the paper's EKF); 3 in [`robust`](Self::robust) (on
+    /// the simulated worlds 2, 3 and 5 gave the same loops and Monte Carlo ANEES to within
+    /// 0.1-1.5, `docs/results.md`, "Local map joining"). The filters whose view the scan sees
+    /// through the SPMap core take it (the global EKFs, map joining's local maps); robocentric
+    /// filters hold no robot covariance at their base, so it does nothing there, and the tree
+    /// of transformations does not use it.
+    pub unpaired_scan_inflation: f64,
     /// Model noise of segments, `[σ_y (m), σ_θ (rad)]`, added to every observed segment's
     /// covariance (`R ← R + diag(σ_y², σ_θ²)`): a map segment is a straight line and a real
     /// wall is not quite, so an observation of part of it disagrees with the map by more than
@@ -102,6 +116,7 @@ impl EkfConfig {
             min_new_segment_length: 0.0,
             new_feature_confidence: None,
             guard_unpaired_scans: true,
+            unpaired_scan_inflation: 1.0,
             segment_model_noise: [0.0, 0.0],
             linearization: crate::Linearization::Standard,
         }
@@ -110,11 +125,12 @@ impl EkfConfig {
     /// [`paper`](Self::paper) with the duplicate guard at `α = 0.999`
     /// ([`new_feature_confidence`](Self::new_feature_confidence)): on simulated runs of the
     /// built-in worlds with JCBB at 95 %, the paper's rule maps each wall about three times
-    /// (`tests/end_to_end.rs`). What [`EstimatorConfig::from_name`](crate::EstimatorConfig::from_name)
+    /// (`tests/end_to_end.rs`); and a scan of which nothing pairs associated again with the
+    /// robot's covariance inflated 3² ([`unpaired_scan_inflation`](Self::unpaired_scan_inflation)). What [`EstimatorConfig::from_name`](crate::EstimatorConfig::from_name)
     /// builds.
     #[must_use]
     pub fn robust() -> Self {
-        Self { new_feature_confidence: Some(0.999), ..Self::paper() }
+        Self { new_feature_confidence: Some(0.999), unpaired_scan_inflation: 3.0, ..Self::paper() }
     }
 
     /// The same with the explicit measurement equation `z = ⊖x_R ⊕ x_F`.
@@ -153,6 +169,13 @@ impl EkfConfig {
         non_negative("segment_overlap_margin", self.segment_overlap_margin)?;
         non_negative("segment_overlap_sigmas", self.segment_overlap_sigmas)?;
         non_negative("min_new_segment_length", self.min_new_segment_length)?;
+        if !(self.unpaired_scan_inflation.is_finite() && self.unpaired_scan_inflation >= 1.0) {
+            return Err(EstimatorError::Config {
+                what: "unpaired_scan_inflation",
+                value: self.unpaired_scan_inflation.to_string(),
+                why: "must be finite and at least 1 (1: off)",
+            });
+        }
         non_negative("segment_model_noise[0]", self.segment_model_noise[0])?;
         non_negative("segment_model_noise[1]", self.segment_model_noise[1])?;
         if let Some(c) = self.new_feature_confidence

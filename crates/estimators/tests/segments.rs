@@ -241,6 +241,50 @@ fn a_scan_of_which_nothing_pairs_is_recovered_or_guarded_not_mapped_again() {
 }
 
 #[test]
+fn a_scan_of_which_nothing_pairs_after_a_large_heading_error_is_relocalized_with_an_inflated_robot()
+{
+    // Two walls at right angles, mapped from the origin; then a heading error of 5 σ of the
+    // angle innovation: every pairing fails JCBB's 95 % and the guard's 99.9 %.
+    let var = 1e-4;
+    let q = Matrix3::from_diagonal(&[0.0, 0.0, var].into());
+    let walls = [Pose2::new(0.0, 1.5, 0.0), Pose2::new(2.0, 0.0, std::f64::consts::FRAC_PI_2)];
+    let seen_from = |robot: &Pose2, ids: &[usize]| -> Vec<Observation> {
+        ids.iter()
+            .map(|&i| seen(robot.inverse().compose(&walls[i]), -3.0, 3.0, i as u64 + 1))
+            .collect()
+    };
+    let delta = 5.0 * (var + 2.0 * R[2]).sqrt();
+    let truth = Pose2::new(0.0, 0.0, delta);
+    let run = |k: f64, ids: &[usize], assoc: &dyn Associator| {
+        let config = EkfConfig { unpaired_scan_inflation: k, ..EkfConfig::robust() };
+        let mut ekf = GlobalEkf::new(config, &start([1e-6, 1e-6, 1e-8])).expect("ekf");
+        ekf.update(&seen_from(&Pose2::IDENTITY, &[0, 1]), &jcbb()).expect("adds");
+        ekf.predict(&Pose2::IDENTITY, &q).expect("predict");
+        let report = ekf.update(&seen_from(&truth, ids), assoc).expect("update");
+        (ekf, report)
+    };
+    // Off: both walls mapped a second time.
+    let (ekf, report) = run(1.0, &[0, 1], &jcbb());
+    assert_eq!((report.paired.len(), report.added.len()), (0, 2), "{report:?}");
+    assert_eq!(ekf.num_features(), 4);
+    // With the robot's covariance inflated 3² for the association: both pair, nothing is
+    // added, and the correction (with the filter's own covariance) is the one that the true
+    // correspondences give.
+    let (ekf, report) = run(3.0, &[0, 1], &jcbb());
+    assert_eq!((report.paired.len(), report.added.len()), (2, 0), "{report:?}");
+    assert_eq!(ekf.num_features(), 2);
+    let (known, _) = run(1.0, &[0, 1], &KnownCorrespondences);
+    let (a, b) = (ekf.robot(), known.robot());
+    assert!((a.mean.to_vector() - b.mean.to_vector()).norm() < 1e-12, "{a:?} {b:?}");
+    assert!((a.cov - b.cov).norm() < 1e-15, "{a:?} {b:?}");
+    assert!(a.mean.theta > 0.5 * delta, "heading {} for {delta}", a.mean.theta);
+    // One wall alone is too easily the wrong one under an inflated covariance: not taken.
+    let (ekf, report) = run(3.0, &[0], &jcbb());
+    assert_eq!((report.paired.len(), report.added.len()), (0, 1), "{report:?}");
+    assert_eq!(ekf.num_features(), 3);
+}
+
+#[test]
 fn short_unpaired_segments_can_be_left_out_of_the_map() {
     let config = EkfConfig { min_new_segment_length: 0.5, ..EkfConfig::paper() };
     let mut ekf = GlobalEkf::new(config, &start([1e-4, 1e-4, 1e-5])).expect("ekf");

@@ -98,21 +98,19 @@ impl SpMapFilter {
         let mut features = std::mem::take(&mut self.feature_buf);
         features.clear();
         features.extend((0..self.elements.len()).filter(|&i| self.elements[i].is_feature()));
-        let view = View {
-            filter: self,
-            observations: &observations,
-            features: &features,
-            robot_cov: self.robot_additive_covariance(),
-        };
+        let view = View::new(self, &observations, &features);
         let hypothesis = associator
             .associate(&view)
             .map_err(EstimatorError::from)
             .and_then(|h| check_hypothesis(&h, observations.len(), features.len()).map(|()| h))
-            .map(|h| match (h.num_paired(), self.new_feature_thresholds) {
+            .and_then(|h| match (h.num_paired(), self.new_feature_thresholds) {
                 (0, Some(t)) if self.config.guard_unpaired_scans && associator.gates() => {
-                    recover(&view, &t, self.config.new_feature_confidence).unwrap_or(h)
+                    match recover(&view, &t, self.config.new_feature_confidence) {
+                        Some(r) => Ok(r),
+                        None => self.relocalize(view, associator).map(|r| r.unwrap_or(h)),
+                    }
                 }
-                _ => h,
+                _ => Ok(h),
             });
         match hypothesis {
             Ok(hypothesis) => Ok(Association { observations, hypothesis, features }),
@@ -230,12 +228,7 @@ impl SpMapFilter {
             // simulated `loop` world, 20 seeds, `ekf`'s Monte Carlo ANEES went from 27.5 to
             // 11.5, `docs/results.md`). Ignored, they are seen again at the next scans with
             // the robot's uncertainty grown by the prediction, and pair then.
-            let view = View {
-                filter: self,
-                observations,
-                features,
-                robot_cov: self.robot_additive_covariance(),
-            };
+            let view = View::new(self, observations, features);
             let near = |i: usize| {
                 (0..features.len()).any(|j| {
                     view.geometric_gate(i, j)
@@ -261,6 +254,36 @@ impl SpMapFilter {
         Ok(report)
     }
 }
+
+impl SpMapFilter {
+    /// The second recovery of a scan of which nothing paired, when [`recover`] found none:
+    /// the associator is run again on `view` with the robot's covariance inflated by `k²`
+    /// ([`EkfConfig::unpaired_scan_inflation`](crate::EkfConfig::unpaired_scan_inflation)),
+    /// as if the robot were `k` times as uncertain as it believes; its hypothesis is taken
+    /// if it pairs at least [`RELOCALIZATION_MIN_PAIRINGS`] observations (their correction
+    /// then uses the filter's own covariance). `None`: off (`k ≤ 1`), too few observations,
+    /// or too few pairings.
+    fn relocalize(
+        &self,
+        view: View<'_>,
+        associator: &dyn Associator,
+    ) -> Result<Option<Hypothesis>, EstimatorError> {
+        let k = self.config.unpaired_scan_inflation;
+        let (n, m) = (view.num_observations(), view.num_features());
+        if k <= 1.0 || n < RELOCALIZATION_MIN_PAIRINGS || m < RELOCALIZATION_MIN_PAIRINGS {
+            return Ok(None);
+        }
+        let view = view.inflated(k);
+        let h = associator.associate(&view)?;
+        check_hypothesis(&h, n, m)?;
+        Ok((h.num_paired() >= RELOCALIZATION_MIN_PAIRINGS).then_some(h))
+    }
+}
+
+/// The fewest pairings that [`SpMapFilter::relocalize`] takes: one pairing under an inflated
+/// covariance is too easily the wrong wall; two that are jointly compatible agree on where
+/// the robot is.
+pub(crate) const RELOCALIZATION_MIN_PAIRINGS: usize = 2;
 
 /// The recovery of a scan of which the associator paired nothing, under the duplicate guard
 /// (thresholds `t`, `χ²(d, α)` for `d = 1, 2, 3`, at confidence `α`): most often the robot is

@@ -5,7 +5,7 @@ use nalgebra::{Matrix3, Vector3};
 use segslam_association::{CompatibilityModel, Hypothesis, Innovation, Pairing};
 use segslam_geometry::{FeatureKind, Observation, Pose2, Segment};
 
-use super::SpMapFilter;
+use super::{JacobianBlock, SpMapFilter};
 use crate::measurement::MeasurementLinearization;
 use crate::{EkfConfig, EstimatorError};
 
@@ -69,9 +69,45 @@ pub(super) struct View<'a> {
     pub(super) features: &'a [usize],
     /// The robot's additive `(x, y, θ)` covariance in the base frame, for the gate's margin.
     pub(super) robot_cov: Matrix3<f64>,
+    /// `k² − 1` for a view with the robot's covariance inflated by `k²` (`P_RR ← k² P_RR`,
+    /// the cross terms kept; [`EkfConfig::unpaired_scan_inflation`]); 0 for the filter as it is.
+    pub(super) robot_extra: f64,
 }
 
-impl View<'_> {
+impl<'a> View<'a> {
+    /// The filter as it is, seen with `observations` and `features`.
+    pub(super) fn new(
+        filter: &'a SpMapFilter,
+        observations: &'a [Observation],
+        features: &'a [usize],
+    ) -> Self {
+        Self {
+            filter,
+            observations,
+            features,
+            robot_cov: filter.robot_additive_covariance(),
+            robot_extra: 0.0,
+        }
+    }
+
+    /// The same view with the robot's covariance inflated by `k²` (`k ≥ 1`): innovation
+    /// covariances `S + (k² − 1) H_R P_RR H_Rᵀ`, cross covariances likewise, the geometric
+    /// gate's margin from `k² Σ_R`. `P` stays positive definite (a positive semi-definite
+    /// term is added to it).
+    pub(super) fn inflated(self, k: f64) -> Self {
+        let extra = k * k - 1.0;
+        Self { robot_cov: self.robot_cov * (k * k), robot_extra: extra, ..self }
+    }
+
+    /// `(k² − 1) H_a P_RR H_bᵀ`, the inflation's term (zero when not inflated).
+    fn robot_term(&self, a: &[JacobianBlock; 2], b: &[JacobianBlock; 2]) -> Matrix3<f64> {
+        if self.robot_extra <= 0.0 {
+            return Matrix3::zeros();
+        }
+        let prr = self.filter.block(0, 3, 0, 3);
+        a[0].jacobian * prr * b[0].jacobian.transpose() * self.robot_extra
+    }
+
     fn lin(&self, i: usize, j: usize) -> Option<(usize, MeasurementLinearization)> {
         let e = *self.features.get(j)?;
         let obs = self.observations.get(i)?;
@@ -94,16 +130,18 @@ impl CompatibilityModel for View<'_> {
         Some(Innovation {
             dim: l.dim,
             h: l.h,
-            s: self.filter.innovation_covariance(&blocks, &l.noise),
+            s: self.filter.innovation_covariance(&blocks, &l.noise)
+                + self.robot_term(&blocks, &blocks),
         })
     }
 
     fn cross_covariance(&self, a: Pairing, b: Pairing) -> Matrix3<f64> {
         match (self.lin(a.observation, a.feature), self.lin(b.observation, b.feature)) {
-            (Some((ea, la)), Some((eb, lb))) => self.filter.cross_covariance(
-                &self.filter.pairing_blocks(&la, ea),
-                &self.filter.pairing_blocks(&lb, eb),
-            ),
+            (Some((ea, la)), Some((eb, lb))) => {
+                let (ba, bb) =
+                    (self.filter.pairing_blocks(&la, ea), self.filter.pairing_blocks(&lb, eb));
+                self.filter.cross_covariance(&ba, &bb) + self.robot_term(&ba, &bb)
+            }
             _ => Matrix3::zeros(),
         }
     }

@@ -348,9 +348,11 @@ mod tests {
             .expect("ok");
         let want = EkfConfig { recenter_distance: None, ..EkfConfig::robust() };
         assert_eq!(c.params_as::<EkfConfig>().expect("typed"), want);
-        // The paper's rule, spelt out (`null` in JSON, `"none"` in TOML).
+        // The paper's rules, spelt out (`null` in JSON, `"none"` in TOML).
         for none in ["null", r#""none""#] {
-            let text = format!(r#"{{"kind": "ekf", "new_feature_confidence": {none}}}"#);
+            let text = format!(
+                r#"{{"kind": "ekf", "new_feature_confidence": {none}, "unpaired_scan_inflation": 1}}"#
+            );
             let c = r.normalize(&config(&text)).expect("ok");
             assert_eq!(c, r.get("ekf").expect("known").variants().expect("v")[0].config);
         }
