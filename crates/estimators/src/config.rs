@@ -83,6 +83,17 @@ pub struct EkfConfig {
     /// filters hold no robot covariance at their base, so it does nothing there, and the tree
     /// of transformations does not use it.
     pub unpaired_scan_inflation: f64,
+    /// The association of a local map's features with the global ones at a join (map
+    /// joining, [`SpMapFilter::associate_elements`](crate::SpMapFilter::associate_elements))
+    /// sees the local map's base, the global robot where the local map started, this many
+    /// times as uncertain as it is (`P_BB ← k² P_BB` for the association only; the fusion
+    /// uses the filter's own covariance). The global filter is overconfident (the Monte
+    /// Carlo ANEES of `docs/results.md`), and at 95 % most true pairings of a join that
+    /// misses a loop are individually incompatible. 1: off (the paper); 2 in
+    /// [`robust`](Self::robust): on the simulated worlds every loop then closes with map
+    /// joining; on the real logs it is off (the `real` preset, chosen on intel and
+    /// mit-csail). Only map joining joins; other estimators ignore it.
+    pub join_base_inflation: f64,
     /// Model noise of segments, `[σ_y (m), σ_θ (rad)]`, added to every observed segment's
     /// covariance (`R ← R + diag(σ_y², σ_θ²)`): a map segment is a straight line and a real
     /// wall is not quite, so an observation of part of it disagrees with the map by more than
@@ -117,6 +128,7 @@ impl EkfConfig {
             new_feature_confidence: None,
             guard_unpaired_scans: true,
             unpaired_scan_inflation: 1.0,
+            join_base_inflation: 1.0,
             segment_model_noise: [0.0, 0.0],
             linearization: crate::Linearization::Standard,
         }
@@ -126,11 +138,18 @@ impl EkfConfig {
     /// ([`new_feature_confidence`](Self::new_feature_confidence)): on simulated runs of the
     /// built-in worlds with JCBB at 95 %, the paper's rule maps each wall about three times
     /// (`tests/end_to_end.rs`); and a scan of which nothing pairs associated again with the
-    /// robot's covariance inflated 3² ([`unpaired_scan_inflation`](Self::unpaired_scan_inflation)). What [`EstimatorConfig::from_name`](crate::EstimatorConfig::from_name)
+    /// robot's covariance inflated 3² ([`unpaired_scan_inflation`](Self::unpaired_scan_inflation));
+    /// and a join's association with the local map's base inflated 2²
+    /// ([`join_base_inflation`](Self::join_base_inflation)). What [`EstimatorConfig::from_name`](crate::EstimatorConfig::from_name)
     /// builds.
     #[must_use]
     pub fn robust() -> Self {
-        Self { new_feature_confidence: Some(0.999), unpaired_scan_inflation: 3.0, ..Self::paper() }
+        Self {
+            new_feature_confidence: Some(0.999),
+            unpaired_scan_inflation: 3.0,
+            join_base_inflation: 2.0,
+            ..Self::paper()
+        }
     }
 
     /// The same with the explicit measurement equation `z = ⊖x_R ⊕ x_F`.
@@ -169,12 +188,17 @@ impl EkfConfig {
         non_negative("segment_overlap_margin", self.segment_overlap_margin)?;
         non_negative("segment_overlap_sigmas", self.segment_overlap_sigmas)?;
         non_negative("min_new_segment_length", self.min_new_segment_length)?;
-        if !(self.unpaired_scan_inflation.is_finite() && self.unpaired_scan_inflation >= 1.0) {
-            return Err(EstimatorError::Config {
-                what: "unpaired_scan_inflation",
-                value: self.unpaired_scan_inflation.to_string(),
-                why: "must be finite and at least 1 (1: off)",
-            });
+        for (what, k) in [
+            ("unpaired_scan_inflation", self.unpaired_scan_inflation),
+            ("join_base_inflation", self.join_base_inflation),
+        ] {
+            if !(k.is_finite() && k >= 1.0) {
+                return Err(EstimatorError::Config {
+                    what,
+                    value: k.to_string(),
+                    why: "must be finite and at least 1 (1: off)",
+                });
+            }
         }
         non_negative("segment_model_noise[0]", self.segment_model_noise[0])?;
         non_negative("segment_model_noise[1]", self.segment_model_noise[1])?;

@@ -253,6 +253,64 @@ fn a_wall_in_two_local_pieces_fuses_into_one_global_wall() {
     assert!(joined.health().is_healthy());
 }
 
+/// A join whose base is off by 4.5 σ in heading (the global filter overconfident): at 95 %
+/// JCBB pairs neither local wall with its global copy, with the base inflated 2² for the
+/// association (`EkfConfig::join_base_inflation`) both pair, and the fusion, with the
+/// filter's own covariance, is the one the true correspondences give.
+#[test]
+fn a_join_with_an_overconfident_base_pairs_through_the_inflated_base() {
+    use segslam_association::{Associator, Jcbb, JcbbConfig};
+    let r = Matrix2::new(1e-4, 0.0, 0.0, 1e-5);
+    let walls = [Pose2::new(0.0, 1.5, 0.0), Pose2::new(2.0, 0.0, std::f64::consts::FRAC_PI_2)];
+    let seen = |robot: &Pose2, i: usize| -> Observation {
+        let seg = Segment::new(robot.between(&walls[i]), -3.0, 3.0).expect("segment");
+        Observation::segment(&seg, &r).expect("obs").with_id(i as u64 + 1)
+    };
+    let var = 1e-4;
+    let delta = 4.5 * (var + 2.0 * r[(1, 1)]).sqrt();
+    let truth = Pose2::new(0.0, 0.0, delta);
+    let join = |k: f64, associator: &dyn Associator| {
+        let config = EkfConfig { join_base_inflation: k, ..EkfConfig::paper() };
+        let start = Gaussian::new(Pose2::IDENTITY, Matrix3::identity() * 1e-8).expect("valid");
+        let mut global = SpMapFilter::new(&start, &config, BasePolicy::World).expect("filter");
+        for i in 0..2 {
+            global.augment(&seen(&Pose2::IDENTITY, i)).expect("adds");
+        }
+        // The robot turns on the spot: its heading is uncertain relative to the walls.
+        let q = Matrix3::from_diagonal(&[0.0, 0.0, var].into());
+        global.predict(&Pose2::IDENTITY, &q).expect("predict");
+        // The local map starts at the global robot, whose true heading is `delta`.
+        let origin = Gaussian { mean: Pose2::IDENTITY, cov: Matrix3::zeros() };
+        let mut local = SpMapFilter::new(&origin, &config, BasePolicy::World).expect("filter");
+        local.set_next_id(global.next_id());
+        for i in 0..2 {
+            local.augment(&seen(&truth, i)).expect("adds");
+        }
+        let report = global.join(&local, associator, 1e-9).expect("joins");
+        (global, report)
+    };
+    let jcbb = Jcbb::new(JcbbConfig::paper()).expect("jcbb");
+    let (off, report) = join(1.0, &jcbb);
+    assert!(report.fused.is_empty(), "{report:?}");
+    assert_eq!(off.num_features(), 4, "both walls copied");
+    let (on, report) = join(2.0, &jcbb);
+    assert_eq!(report.fused.len(), 2, "{report:?}");
+    assert_eq!(on.num_features(), 2);
+    let (known, report) = join(1.0, &KnownCorrespondences);
+    assert_eq!(report.fused.len(), 2, "{report:?}");
+    let (a, b) = (on.robot_estimate(), known.robot_estimate());
+    assert!((a.to_vector() - b.to_vector()).norm() < 1e-12, "{a:?} {b:?}");
+    let n = on.dim();
+    assert_eq!(n, known.dim());
+    for i in 0..n {
+        for j in 0..n {
+            assert!((on.get(i, j) - known.get(i, j)).abs() < 1e-15, "P[{i}, {j}]");
+        }
+    }
+    // The correction took the robot's heading most of the way to the truth.
+    assert!(a.theta > 0.5 * delta, "{} for {delta}", a.theta);
+}
+
 /// With a segment model noise the fusion at joining is the EKF update of the pairing with
 /// that noise (a dense reference), then the copy's rows and columns deleted.
 #[test]

@@ -235,6 +235,11 @@ impl RunConfig {
             // guard on scans of which nothing pairs, mit-csail's relations error grows from
             // 0.41 to 1.44 m (`ekf`) and from 0.21 to 2.21 m (`local-maps`).
             guard_unpaired_scans: false,
+            // Chosen on intel and mit-csail (`docs/results.md`, local map joining): a join's
+            // association with the base inflated 3² takes mit-csail's `local-maps` from
+            // 0.47 to 0.75 m (intel from 2.58 to 1.62 m), and on Belgioioso its Monte Carlo
+            // ANEES from 6.4 to 58.9.
+            join_base_inflation: 1.0,
             ..EkfConfig::robust()
         }
     }

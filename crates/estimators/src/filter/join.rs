@@ -225,10 +225,15 @@ impl SpMapFilter {
     }
 
     /// Step 2 of [`join`](Self::join): associates the elements `new` (as observations) with
-    /// the elements `old` (as map features) through `associator`. `base` and `base_cov` (the
-    /// base's pose and additive covariance before the absorption) widen the segments'
+    /// the elements `old` (as map features) through `associator`. `base` and `base_pbb` (the
+    /// base's pose and perturbation covariance before the absorption) widen the segments'
     /// geometric gate by the uncertainty of the absorbed segments' positions along their
-    /// lines, which their perturbations do not hold.
+    /// lines, which their perturbations do not hold; and, with
+    /// [`EkfConfig::join_base_inflation`](crate::EkfConfig::join_base_inflation) `k > 1`, the
+    /// association sees the base `k` times as uncertain: `(k² − 1) H_E A_E P_BB A_E'ᵀ H_E'ᵀ`
+    /// is added to every innovation and cross covariance (`A_E` the absorbed element's
+    /// transfer from the base, as in [`absorb`](Self::absorb)), and the gate's margin
+    /// grows with `k² P_BB`. The fusion that follows uses the filter's own covariance.
     ///
     /// # Errors
     /// The associator's error, or a hypothesis that does not fit.
@@ -237,10 +242,27 @@ impl SpMapFilter {
         new: &[usize],
         old: &[usize],
         base: &Pose2,
-        base_cov: &Matrix3<f64>,
+        base_pbb: &Matrix3<f64>,
         associator: &dyn Associator,
     ) -> Result<Hypothesis, EstimatorError> {
-        let view = JoinView { filter: self, new, old, base: *base, base_cov: *base_cov };
+        let k2 = self.config.join_base_inflation.powi(2);
+        let base_inv = base.inverse();
+        let transfer: Vec<Matrix3<f64>> = new
+            .iter()
+            .map(|&e| {
+                let el = &self.elements[e];
+                el.kind.bind_rows(&base_inv.compose(&el.estimate).j_transfer())
+            })
+            .collect();
+        let view = JoinView {
+            filter: self,
+            new,
+            old,
+            base: *base,
+            base_cov: perturbation_to_additive(base, base_pbb) * k2,
+            base_extra: base_pbb * (k2 - 1.0),
+            transfer,
+        };
         let hyp = associator.associate(&view)?;
         super::view::check_hypothesis(&hyp, new.len(), old.len())?;
         Ok(hyp)
@@ -314,7 +336,7 @@ impl SpMapFilter {
         tol: f64,
     ) -> Result<JoinReport, EstimatorError> {
         let base = self.robot;
-        let base_cov = perturbation_to_additive(&base, &self.block(0, 3, 0, 3));
+        let base_pbb = self.block(0, 3, 0, 3);
         let old_ids: Vec<FeatureId> =
             self.elements.iter().filter(|e| e.is_feature()).map(|e| e.id).collect();
         let absorbed = self.absorb(local)?;
@@ -326,7 +348,7 @@ impl SpMapFilter {
                 ids.iter().filter_map(|id| self.element_index(*id)).collect()
             };
             let (new, old) = (index(&waiting), index(&old_ids));
-            let hyp = self.associate_elements(&new, &old, &base, &base_cov, associator)?;
+            let hyp = self.associate_elements(&new, &old, &base, &base_pbb, associator)?;
             let pairs: Vec<(usize, usize)> =
                 hyp.pairs().map(|p| (new[p.observation], old[p.feature])).collect();
             if pairs.is_empty() {
@@ -357,12 +379,24 @@ struct JoinView<'a> {
     new: &'a [usize],
     old: &'a [usize],
     base: Pose2,
+    /// The base's additive covariance for the gate (inflated by `k²`).
     base_cov: Matrix3<f64>,
+    /// `(k² − 1) P_BB`: the inflation's extra base covariance (zero for `k = 1`).
+    base_extra: Matrix3<f64>,
+    /// `A_E` of every absorbed element (`new`, in order): its perturbation's transfer from
+    /// the base's.
+    transfer: Vec<Matrix3<f64>>,
 }
 
 impl JoinView<'_> {
     fn pairing(&self, i: usize, j: usize) -> Option<ElementPairing> {
         self.filter.element_pairing(*self.new.get(i)?, *self.old.get(j)?).ok()
+    }
+
+    /// `H_E A_E` of absorbed element `i` in a pairing with Jacobian blocks `blocks` (the
+    /// innovation's sensitivity to the base's perturbation through it).
+    fn through_base(&self, i: usize, blocks: &[JacobianBlock; 2]) -> Matrix3<f64> {
+        blocks[1].jacobian * self.transfer[i]
     }
 }
 
@@ -377,12 +411,19 @@ impl CompatibilityModel for JoinView<'_> {
 
     fn innovation(&self, observation: usize, feature: usize) -> Option<Innovation> {
         let (dim, h, noise, blocks) = self.pairing(observation, feature)?;
-        Some(Innovation { dim, h, s: self.filter.innovation_covariance(&blocks, &noise) })
+        let a = self.through_base(observation, &blocks);
+        let s = self.filter.innovation_covariance(&blocks, &noise)
+            + a * self.base_extra * a.transpose();
+        Some(Innovation { dim, h, s })
     }
 
     fn cross_covariance(&self, a: Pairing, b: Pairing) -> Matrix3<f64> {
         match (self.pairing(a.observation, a.feature), self.pairing(b.observation, b.feature)) {
-            (Some((_, _, _, ba)), Some((_, _, _, bb))) => self.filter.cross_covariance(&ba, &bb),
+            (Some((_, _, _, ba)), Some((_, _, _, bb))) => {
+                let (x, y) =
+                    (self.through_base(a.observation, &ba), self.through_base(b.observation, &bb));
+                self.filter.cross_covariance(&ba, &bb) + x * self.base_extra * y.transpose()
+            }
             _ => Matrix3::zeros(),
         }
     }
