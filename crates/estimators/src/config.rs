@@ -76,10 +76,11 @@ pub struct EkfConfig {
     /// and its pairings are taken if there are at least two (the correction then uses the
     /// filter's own covariance). Most scans of which nothing pairs come after one large
     /// odometry error, the robot 3-5 σ off; without this their walls are mapped again and
-    /// the error is locked in. 1: off (the paper's EKF); 3 in [`robust`](Self::robust) (on
-    /// the simulated worlds 2, 3 and 5 gave the same loops and Monte Carlo ANEES to within
-    /// 0.1-1.5, `docs/results.md`, "Local map joining"). The filters whose view the scan sees
-    /// through the SPMap core take it (the global EKFs, map joining's local maps); robocentric
+    /// the error is locked in. 1: off (the paper's EKF, and [`robust`](Self::robust): in the
+    /// global `ekf` on `floor-24` it raised the NEES mean from 24.6 to 239, and it changed
+    /// the loop worlds little, `docs/results.md`, "Local map joining"). Map joining's local
+    /// maps take [`LocalMapsConfig::unpaired_scan_inflation`](crate::LocalMapsConfig::unpaired_scan_inflation)
+    /// (3) instead. Filters that see scans through the SPMap core's view take it; robocentric
     /// filters hold no robot covariance at their base, so it does nothing there, and the tree
     /// of transformations does not use it.
     pub unpaired_scan_inflation: f64,
@@ -137,19 +138,12 @@ impl EkfConfig {
     /// [`paper`](Self::paper) with the duplicate guard at `α = 0.999`
     /// ([`new_feature_confidence`](Self::new_feature_confidence)): on simulated runs of the
     /// built-in worlds with JCBB at 95 %, the paper's rule maps each wall about three times
-    /// (`tests/end_to_end.rs`); and a scan of which nothing pairs associated again with the
-    /// robot's covariance inflated 3² ([`unpaired_scan_inflation`](Self::unpaired_scan_inflation));
-    /// and a join's association with the local map's base inflated 2²
-    /// ([`join_base_inflation`](Self::join_base_inflation)). What [`EstimatorConfig::from_name`](crate::EstimatorConfig::from_name)
+    /// (`tests/end_to_end.rs`); and a join's association with the local map's base inflated
+    /// 2² ([`join_base_inflation`](Self::join_base_inflation)). What [`EstimatorConfig::from_name`](crate::EstimatorConfig::from_name)
     /// builds.
     #[must_use]
     pub fn robust() -> Self {
-        Self {
-            new_feature_confidence: Some(0.999),
-            unpaired_scan_inflation: 3.0,
-            join_base_inflation: 2.0,
-            ..Self::paper()
-        }
+        Self { new_feature_confidence: Some(0.999), join_base_inflation: 2.0, ..Self::paper() }
     }
 
     /// The same with the explicit measurement equation `z = ⊖x_R ⊕ x_F`.

@@ -47,6 +47,15 @@ pub struct LocalMapsConfig {
     /// [`ShapeConfig::rank_tolerance`]): rows already enforced (a singular joint innovation
     /// covariance) are dropped.
     pub join_tolerance: f64,
+    /// The local maps' [`EkfConfig::unpaired_scan_inflation`], whatever `ekf` says: a scan
+    /// of which nothing pairs in a local map is associated again with the robot's
+    /// covariance inflated by this factor squared (under `ekf`'s
+    /// [`guard_unpaired_scans`](EkfConfig::guard_unpaired_scans); 1: off). 3 by default: on
+    /// `floor-24` it takes `local-maps` from an ATE of 3.65 m to 0.016 m (with the join's
+    /// inflation), where the same inflation in the global `ekf` raised its NEES mean from
+    /// 24.6 to 239 (`docs/results.md`, local map joining), so [`EkfConfig::robust`] keeps it
+    /// off.
+    pub unpaired_scan_inflation: f64,
 }
 
 impl LocalMapsConfig {
@@ -66,6 +75,7 @@ impl LocalMapsConfig {
             max_distance: 10.0,
             max_heading_std: 3f64.to_radians(),
             join_tolerance: 1e-9,
+            unpaired_scan_inflation: 3.0,
         }
     }
 
@@ -91,6 +101,8 @@ impl LocalMapsConfig {
     /// [`EstimatorError::Config`] naming the bad field.
     pub fn validate(&self) -> Result<(), EstimatorError> {
         self.ekf.validate()?;
+        EkfConfig { unpaired_scan_inflation: self.unpaired_scan_inflation, ..self.ekf }
+            .validate()?;
         self.shape.validate()?;
         for (what, v) in
             [("max_distance", self.max_distance), ("max_heading_std", self.max_heading_std)]
@@ -205,7 +217,9 @@ impl LocalMaps {
         } else {
             BasePolicy::World
         };
-        let mut local = SpMapFilter::new(&origin, &config.ekf, policy)?;
+        let ekf =
+            EkfConfig { unpaired_scan_inflation: config.unpaired_scan_inflation, ..config.ekf };
+        let mut local = SpMapFilter::new(&origin, &ekf, policy)?;
         local.set_next_id(global.next_id());
         Ok(local)
     }
