@@ -246,22 +246,24 @@ impl SpMapFilter {
         associator: &dyn Associator,
     ) -> Result<Hypothesis, EstimatorError> {
         let k2 = self.config.join_base_inflation.powi(2);
-        let base_inv = base.inverse();
-        let transfer: Vec<Matrix3<f64>> = new
-            .iter()
-            .map(|&e| {
-                let el = &self.elements[e];
-                el.kind.bind_rows(&base_inv.compose(&el.estimate).j_transfer())
-            })
-            .collect();
+        let inflation = (k2 > 1.0).then(|| {
+            let base_inv = base.inverse();
+            let transfer = new
+                .iter()
+                .map(|&e| {
+                    let el = &self.elements[e];
+                    el.kind.bind_rows(&base_inv.compose(&el.estimate).j_transfer())
+                })
+                .collect();
+            BaseInflation { extra: base_pbb * (k2 - 1.0), transfer }
+        });
         let view = JoinView {
             filter: self,
             new,
             old,
             base: *base,
             base_cov: perturbation_to_additive(base, base_pbb) * k2,
-            base_extra: base_pbb * (k2 - 1.0),
-            transfer,
+            inflation,
         };
         let hyp = associator.associate(&view)?;
         super::view::check_hypothesis(&hyp, new.len(), old.len())?;
@@ -381,8 +383,15 @@ struct JoinView<'a> {
     base: Pose2,
     /// The base's additive covariance for the gate (inflated by `k²`).
     base_cov: Matrix3<f64>,
-    /// `(k² − 1) P_BB`: the inflation's extra base covariance (zero for `k = 1`).
-    base_extra: Matrix3<f64>,
+    /// The base's inflation for the association (`None` for `k = 1`).
+    inflation: Option<BaseInflation>,
+}
+
+/// What [`EkfConfig::join_base_inflation`](crate::EkfConfig::join_base_inflation) `k > 1`
+/// adds to a join's association.
+struct BaseInflation {
+    /// `(k² − 1) P_BB`: the extra base covariance.
+    extra: Matrix3<f64>,
     /// `A_E` of every absorbed element (`new`, in order): its perturbation's transfer from
     /// the base's.
     transfer: Vec<Matrix3<f64>>,
@@ -393,10 +402,18 @@ impl JoinView<'_> {
         self.filter.element_pairing(*self.new.get(i)?, *self.old.get(j)?).ok()
     }
 
-    /// `H_E A_E` of absorbed element `i` in a pairing with Jacobian blocks `blocks` (the
-    /// innovation's sensitivity to the base's perturbation through it).
-    fn through_base(&self, i: usize, blocks: &[JacobianBlock; 2]) -> Matrix3<f64> {
-        blocks[1].jacobian * self.transfer[i]
+    /// `(H_Ea A_Ea) (k² − 1) P_BB (H_Eb A_Eb)ᵀ` for absorbed elements `a` and `b` in
+    /// pairings with Jacobian blocks `ba` and `bb` (zero without the inflation).
+    fn base_term(
+        &self,
+        (a, ba): (usize, &[JacobianBlock; 2]),
+        (b, bb): (usize, &[JacobianBlock; 2]),
+    ) -> Matrix3<f64> {
+        self.inflation.as_ref().map_or_else(Matrix3::zeros, |inf| {
+            let x = ba[1].jacobian * inf.transfer[a];
+            let y = bb[1].jacobian * inf.transfer[b];
+            x * inf.extra * y.transpose()
+        })
     }
 }
 
@@ -411,18 +428,16 @@ impl CompatibilityModel for JoinView<'_> {
 
     fn innovation(&self, observation: usize, feature: usize) -> Option<Innovation> {
         let (dim, h, noise, blocks) = self.pairing(observation, feature)?;
-        let a = self.through_base(observation, &blocks);
         let s = self.filter.innovation_covariance(&blocks, &noise)
-            + a * self.base_extra * a.transpose();
+            + self.base_term((observation, &blocks), (observation, &blocks));
         Some(Innovation { dim, h, s })
     }
 
     fn cross_covariance(&self, a: Pairing, b: Pairing) -> Matrix3<f64> {
         match (self.pairing(a.observation, a.feature), self.pairing(b.observation, b.feature)) {
             (Some((_, _, _, ba)), Some((_, _, _, bb))) => {
-                let (x, y) =
-                    (self.through_base(a.observation, &ba), self.through_base(b.observation, &bb));
-                self.filter.cross_covariance(&ba, &bb) + x * self.base_extra * y.transpose()
+                self.filter.cross_covariance(&ba, &bb)
+                    + self.base_term((a.observation, &ba), (b.observation, &bb))
             }
             _ => Matrix3::zeros(),
         }

@@ -69,9 +69,10 @@ pub(super) struct View<'a> {
     pub(super) features: &'a [usize],
     /// The robot's additive `(x, y, θ)` covariance in the base frame, for the gate's margin.
     pub(super) robot_cov: Matrix3<f64>,
-    /// `k² − 1` for a view with the robot's covariance inflated by `k²` (`P_RR ← k² P_RR`,
-    /// the cross terms kept; [`EkfConfig::unpaired_scan_inflation`]); 0 for the filter as it is.
-    pub(super) robot_extra: f64,
+    /// `(k² − 1) P_RR` for a view with the robot's covariance inflated by `k²`
+    /// (`P_RR ← k² P_RR`, the cross terms kept; [`EkfConfig::unpaired_scan_inflation`]);
+    /// `None` for the filter as it is.
+    pub(super) robot_extra: Option<Matrix3<f64>>,
 }
 
 impl<'a> View<'a> {
@@ -86,7 +87,7 @@ impl<'a> View<'a> {
             observations,
             features,
             robot_cov: filter.robot_additive_covariance(),
-            robot_extra: 0.0,
+            robot_extra: None,
         }
     }
 
@@ -95,17 +96,14 @@ impl<'a> View<'a> {
     /// gate's margin from `k² Σ_R`. `P` stays positive definite (a positive semi-definite
     /// term is added to it).
     pub(super) fn inflated(self, k: f64) -> Self {
-        let extra = k * k - 1.0;
-        Self { robot_cov: self.robot_cov * (k * k), robot_extra: extra, ..self }
+        let extra = self.filter.block(0, 3, 0, 3) * (k * k - 1.0);
+        Self { robot_cov: self.robot_cov * (k * k), robot_extra: Some(extra), ..self }
     }
 
     /// `(k² − 1) H_a P_RR H_bᵀ`, the inflation's term (zero when not inflated).
     fn robot_term(&self, a: &[JacobianBlock; 2], b: &[JacobianBlock; 2]) -> Matrix3<f64> {
-        if self.robot_extra <= 0.0 {
-            return Matrix3::zeros();
-        }
-        let prr = self.filter.block(0, 3, 0, 3);
-        a[0].jacobian * prr * b[0].jacobian.transpose() * self.robot_extra
+        self.robot_extra
+            .map_or_else(Matrix3::zeros, |extra| a[0].jacobian * extra * b[0].jacobian.transpose())
     }
 
     fn lin(&self, i: usize, j: usize) -> Option<(usize, MeasurementLinearization)> {
