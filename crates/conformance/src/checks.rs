@@ -224,6 +224,7 @@ fn odometry_only(s: &Subject) -> Result<(), String> {
         lateral_fraction: 0.02,
         heading_per_meter: 0.02,
         heading_fraction: 0.05,
+        translation_per_radian: 0.0,
         floor: [1e-6, 1e-6, 1e-7],
     };
     let increments: Vec<Pose2> = (0..300)

@@ -164,7 +164,9 @@ pub struct Odometry {
 /// deviations along and across the motion direction and of the heading are
 /// `σ_long = distance_fraction · d`, `σ_lat = lateral_fraction · d`,
 /// `σ_θ = heading_per_meter · d + heading_fraction · |dθ|`; `Q` is the longitudinal/lateral
-/// block rotated into the robot frame, plus `diag(floor)`.
+/// block rotated into the robot frame, plus `σ_r² I₂` in translation with
+/// `σ_r = translation_per_radian · |dθ|` (wheels that slip as the robot turns on the spot move
+/// it a few centimetres however little they roll), plus `diag(floor)`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct OdometryNoise {
     /// Standard deviation of the travelled distance as a fraction of it (0.05 is 5 %).
@@ -175,6 +177,10 @@ pub struct OdometryNoise {
     pub heading_per_meter: f64,
     /// Heading standard deviation as a fraction of the rotation (rad/rad).
     pub heading_fraction: f64,
+    /// Standard deviation of the translation, in each direction, per radian of rotation
+    /// (m/rad). Optional in files (0: none).
+    #[serde(default)]
+    pub translation_per_radian: f64,
     /// Constant variances `(m², m², rad²)` added to every increment (the paper's Section 2.3.2
     /// uses `Q = diag(2.5e-5, 2.5e-5, 2.5e-5)` per 0.1 m step and no proportional part).
     pub floor: [f64; 3],
@@ -189,6 +195,7 @@ impl OdometryNoise {
             lateral_fraction: 0.0,
             heading_per_meter: 0.0,
             heading_fraction: 0.0,
+            translation_per_radian: 0.0,
             floor: variances,
         }
     }
@@ -203,6 +210,7 @@ impl OdometryNoise {
             ("lateral_fraction", self.lateral_fraction),
             ("heading_per_meter", self.heading_per_meter),
             ("heading_fraction", self.heading_fraction),
+            ("translation_per_radian", self.translation_per_radian),
             ("floor x", self.floor[0]),
             ("floor y", self.floor[1]),
             ("floor theta", self.floor[2]),
@@ -232,6 +240,9 @@ impl OdometryNoise {
             block += xy;
         }
         q[(2, 2)] += s_th * s_th;
+        let s_r = self.translation_per_radian * increment.theta.abs();
+        q[(0, 0)] += s_r * s_r;
+        q[(1, 1)] += s_r * s_r;
         q
     }
 }
@@ -280,6 +291,7 @@ mod tests {
             lateral_fraction: 0.01,
             heading_per_meter: 2f64.to_radians(),
             heading_fraction: 0.02,
+            translation_per_radian: 0.0,
             floor: [0.0; 3],
         };
         n.validate().expect("valid");

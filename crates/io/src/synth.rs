@@ -62,6 +62,7 @@ impl SyntheticOdometryConfig {
             lateral_fraction: 0.01,
             heading_per_meter: 2f64.to_radians(),
             heading_fraction: 0.02,
+            translation_per_radian: 0.0,
             floor: [1e-6, 1e-6, 0.1f64.to_radians().powi(2)],
         }
     }

@@ -12,9 +12,13 @@
 //!   `θ = θ_w / β − γ d_w / (α β)`;
 //! - **noise**: after the systematic part is taken out, the squared residual `e = u_s − ĉ(u_w)`
 //!   along and across the motion and in heading, less the scan match's own variance, regressed
-//!   on the model of [`OdometryNoise`]: `E[e_long²] = α d²`, `E[e_lat²] = β d²`,
-//!   `E[e_θ²] = γ d² + δ θ²`; the noise is then `distance_fraction = √α`,
-//!   `lateral_fraction = √β`, `heading_per_meter = √γ`, `heading_fraction = √δ`.
+//!   on the model of [`OdometryNoise`]: `E[e_long²] = α d² + ε θ²`, `E[e_lat²] = β d² + ε θ²`,
+//!   `E[e_θ²] = γ d² + δ θ²` (non-negative least squares); the noise is then
+//!   `distance_fraction = √α`, `lateral_fraction = √β`, `translation_per_radian = √ε`,
+//!   `heading_per_meter = √γ`, `heading_fraction = √δ`. The `ε` term is the translation of a
+//!   robot turning on the spot (the wheels slip, the centre of rotation is not the wheels'
+//!   midpoint): without it the wheels claim millimetres there, and every correct match that
+//!   moved a few centimetres in a turn fails the gate.
 //!
 //! Both start from a prior worth [`CalibrationConfig::prior_steps`] steps of the preset (no
 //! systematic error, the preset's noise), so that the first steps use the preset and a long run
@@ -23,7 +27,7 @@
 //! up). Per-dataset hand settings are not needed: intel's poor wheels and fr-clinic's excellent
 //! ones end up with their own noise from the same preset.
 
-use nalgebra::{Matrix2, Matrix3, Vector2};
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 use segslam_geometry::{GaussianSpace, OdometryNoise, Pose2};
 use serde::{Deserialize, Serialize};
 
@@ -136,9 +140,10 @@ pub struct OdometryCalibrator {
     dist: (f64, f64),
     rot_n: Matrix2<f64>,
     rot_b: Vector2<f64>,
-    // Noise: long and lat (Σ y d², Σ d⁴), heading 2x2 normal equations on (d², θ²).
-    long: (f64, f64),
-    lat: (f64, f64),
+    // Noise: translation 3x3 normal equations on (d² along, d² across, θ² in both) for
+    // (α, β, ε), heading 2x2 normal equations on (d², θ²).
+    trans_n: Matrix3<f64>,
+    trans_b: Vector3<f64>,
     head_n: Matrix2<f64>,
     head_b: Vector2<f64>,
     state: CalibrationState,
@@ -158,7 +163,6 @@ impl OdometryCalibrator {
         let (n0, d0, a0) =
             (config.prior_steps, config.prior_step_distance, config.prior_step_rotation);
         let (d2, a2) = (d0 * d0, a0 * a0);
-        let d4 = d2 * d2;
         // Prior: n0 steps of pure travel d0 and n0 of pure rotation a0, exactly on the model.
         let mut head_n = Matrix2::zeros();
         let mut head_b = Vector2::zeros();
@@ -168,6 +172,19 @@ impl OdometryCalibrator {
         ] {
             head_n += n0 * x * x.transpose();
             head_b += n0 * x * target;
+        }
+        // Translation prior: n0 steps of pure travel and n0 of pure rotation on the model.
+        let mut trans_n = Matrix3::zeros();
+        let mut trans_b = Vector3::zeros();
+        let e0 = preset.translation_per_radian.powi(2) * a2;
+        for (x, target) in [
+            (Vector3::new(d2, 0.0, 0.0), preset.distance_fraction.powi(2) * d2),
+            (Vector3::new(0.0, d2, 0.0), preset.lateral_fraction.powi(2) * d2),
+            (Vector3::new(0.0, 0.0, a2), e0),
+            (Vector3::new(0.0, 0.0, a2), e0),
+        ] {
+            trans_n += n0 * x * x.transpose();
+            trans_b += n0 * x * target;
         }
         let mut rot_n = Matrix2::zeros();
         let mut rot_b = Vector2::zeros();
@@ -181,8 +198,8 @@ impl OdometryCalibrator {
             dist: (n0 * d2, n0 * d2),
             rot_n,
             rot_b,
-            long: (n0 * d4 * preset.distance_fraction.powi(2), n0 * d4),
-            lat: (n0 * d4 * preset.lateral_fraction.powi(2), n0 * d4),
+            trans_n,
+            trans_b,
             head_n,
             head_b,
             state: CalibrationState {
@@ -250,12 +267,12 @@ impl OdometryCalibrator {
         let y_long = residual(e_long * e_long, var(&p_xy_cov, &dir), var(&s_xy_cov, &dir));
         let y_lat = residual(e_lat * e_lat, var(&p_xy_cov, &perp), var(&s_xy_cov, &perp));
         let y_th = residual(e_th * e_th, pred_cov[(2, 2)], scan_cov[(2, 2)]);
-        let d2 = d_w * d_w;
-        self.long.0 += y_long * d2;
-        self.long.1 += d2 * d2;
-        self.lat.0 += y_lat * d2;
-        self.lat.1 += d2 * d2;
-        let h = Vector2::new(d2, a_w * a_w);
+        let (d2, a2) = (d_w * d_w, a_w * a_w);
+        for (x, y) in [(Vector3::new(d2, 0.0, a2), y_long), (Vector3::new(0.0, d2, a2), y_lat)] {
+            self.trans_n += x * x.transpose();
+            self.trans_b += x * y;
+        }
+        let h = Vector2::new(d2, a2);
         self.head_n += h * h.transpose();
         self.head_b += h * y_th;
         // A clipped residual (a wheel jump, a wrong match) stays out of the systematic fit.
@@ -288,9 +305,11 @@ impl OdometryCalibrator {
             }
         }
         if self.config.noise {
-            let root = |sum: (f64, f64)| (sum.0 / sum.1).max(0.0).sqrt();
-            s.noise.distance_fraction = root(self.long);
-            s.noise.lateral_fraction = root(self.lat);
+            if let Some(sol) = nonnegative_least_squares(&self.trans_n, &self.trans_b) {
+                s.noise.distance_fraction = sol.x.sqrt();
+                s.noise.lateral_fraction = sol.y.sqrt();
+                s.noise.translation_per_radian = sol.z.sqrt();
+            }
             if let Some(sol) = nonnegative_2x2(&self.head_n, &self.head_b) {
                 s.noise.heading_per_meter = sol.x.sqrt();
                 s.noise.heading_fraction = sol.y.sqrt();
@@ -310,6 +329,35 @@ fn nonnegative_2x2(n: &Matrix2<f64>, b: &Vector2<f64>) -> Option<Vector2<f64>> {
     let only_y = Vector2::new(0.0, (b.y / n[(1, 1)]).max(0.0));
     let cost = |x: &Vector2<f64>| (x.transpose() * n * x)[(0, 0)] - 2.0 * x.dot(b);
     Some(if cost(&only_x) <= cost(&only_y) { only_x } else { only_y })
+}
+
+/// `argmin zᵀ N z − 2 bᵀ z` over `z ≥ 0` (`N` symmetric positive semi-definite): the best
+/// unconstrained solution of every set of free coefficients (the others at zero), the
+/// feasible one of least cost. `None` if no set can be solved.
+fn nonnegative_least_squares(n: &Matrix3<f64>, b: &Vector3<f64>) -> Option<Vector3<f64>> {
+    let cost = |z: &Vector3<f64>| (z.transpose() * n * z)[(0, 0)] - 2.0 * z.dot(b);
+    let mut best: Option<(f64, Vector3<f64>)> = Some((0.0, Vector3::zeros()));
+    for set in 1u8..8 {
+        let free: Vec<usize> = (0..3).filter(|i| set & (1 << i) != 0).collect();
+        let k = free.len();
+        let sub = nalgebra::DMatrix::from_fn(k, k, |i, j| n[(free[i], free[j])]);
+        let rhs = nalgebra::DVector::from_fn(k, |i, _| b[free[i]]);
+        let Some(x) = sub.try_inverse().map(|inv| inv * rhs) else {
+            continue;
+        };
+        if x.iter().any(|v| *v < 0.0 || !v.is_finite()) {
+            continue;
+        }
+        let mut z = Vector3::zeros();
+        for (i, &f) in free.iter().enumerate() {
+            z[f] = x[i];
+        }
+        let c = cost(&z);
+        if best.is_none_or(|(bc, _)| c < bc) {
+            best = Some((c, z));
+        }
+    }
+    best.map(|(_, z)| z)
 }
 
 #[cfg(test)]
@@ -332,6 +380,7 @@ mod tests {
             lateral_fraction: 0.01,
             heading_per_meter: 0.01,
             heading_fraction: 0.03,
+            translation_per_radian: 0.0,
             floor: [0.0; 3],
         };
         let config = CalibrationConfig { systematic: true, ..CalibrationConfig::default() };
@@ -380,6 +429,76 @@ mod tests {
             assert!((got / want - 1.0).abs() < 0.15, "{got} vs {want}: {n:?}");
         }
         assert!(n.heading_per_meter < 0.03, "{n:?}");
+    }
+
+    /// A robot that turns on the spot half the time: its wheels report no translation while
+    /// it moves a few centimetres per radian. The calibrator finds that term (and still the
+    /// travel's), and without it the fit would be the preset's millimetres.
+    #[test]
+    fn the_calibrator_finds_the_translation_of_a_robot_turning_on_the_spot() {
+        let truth = OdometryNoise {
+            distance_fraction: 0.03,
+            lateral_fraction: 0.01,
+            heading_per_meter: 0.01,
+            heading_fraction: 0.05,
+            translation_per_radian: 0.05,
+            floor: [1e-12; 3],
+        };
+        let mut cal = OdometryCalibrator::new(CalibrationConfig::default(), preset()).expect("ok");
+        assert!(cal.state().noise.translation_per_radian.abs() < 1e-15);
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let std = Normal::new(0.0, 1.0).expect("normal");
+        let scan_sigma = 0.001;
+        let scan_cov = Matrix3::from_diagonal(
+            &[scan_sigma * scan_sigma, scan_sigma * scan_sigma, 1e-8].into(),
+        );
+        for k in 0..20_000 {
+            // Every other step turns on the spot (up to 0.4 rad); the others drive 0.1-0.3 m.
+            let (d, a) = if k % 2 == 0 {
+                (0.0, 0.4 * (((k * 104_729) % 200) as f64 / 100.0 - 1.0))
+            } else {
+                (0.1 + 0.2 * ((k * 7919) % 100) as f64 / 100.0, 0.1)
+            };
+            let real = Pose2::new(d * (a / 2.0).cos(), d * (a / 2.0).sin(), a);
+            let q = truth.covariance(&real);
+            let n = q.cholesky().expect("positive definite").l()
+                * nalgebra::Vector3::new(
+                    std.sample(&mut rng),
+                    std.sample(&mut rng),
+                    std.sample(&mut rng),
+                );
+            let wheel = Pose2::new(real.x + n.x, real.y + n.y, real.theta + n.z);
+            let scan = Pose2::new(
+                real.x + scan_sigma * std.sample(&mut rng),
+                real.y + scan_sigma * std.sample(&mut rng),
+                real.theta + 1e-4 * std.sample(&mut rng),
+            );
+            cal.observe(&wheel, &scan, &scan_cov);
+        }
+        let n = cal.state().noise;
+        for (got, want) in [
+            (n.translation_per_radian, truth.translation_per_radian),
+            (n.distance_fraction, truth.distance_fraction),
+            (n.heading_fraction, truth.heading_fraction),
+        ] {
+            assert!((got / want - 1.0).abs() < 0.15, "{got} vs {want}: {n:?}");
+        }
+    }
+
+    #[test]
+    fn the_non_negative_fit_puts_a_coefficient_at_zero_when_the_free_fit_is_negative() {
+        // y = 2 x0 exactly, with x1 and x2 correlated with x0 so that the free fit of noisy
+        // data could go negative: here exact, so the free fit is (2, 0, 0) up to rounding;
+        // with b pushed so that the free solution has a negative entry, it is clamped.
+        let n = Matrix3::new(2.0, 1.0, 0.0, 1.0, 2.0, 0.0, 0.0, 0.0, 1.0);
+        let b = Vector3::new(1.0, -1.0, 0.5);
+        // Free solution: (1, -1, 0.5): negative. The best with x1 = 0: (0.5, 0, 0.5).
+        let z = nonnegative_least_squares(&n, &b).expect("solvable");
+        assert!((z - Vector3::new(0.5, 0.0, 0.5)).norm() < 1e-12, "{z}");
+        // A free solution that is already feasible is kept.
+        let b = Vector3::new(3.0, 3.0, 2.0);
+        let z = nonnegative_least_squares(&n, &b).expect("solvable");
+        assert!((z - Vector3::new(1.0, 1.0, 2.0)).norm() < 1e-12, "{z}");
     }
 
     #[test]

@@ -126,6 +126,10 @@ pub struct FrontEndConfig {
     /// Overlap above which a non-degenerate match is taken although it disagrees with both
     /// the wheels and the previous motion (1: never).
     pub trusted_overlap: f64,
+    /// Failed or rejected matches in a row through which the reference is kept (the scan's
+    /// pose in it taken from the wheels, and the next scan matched against it); one more
+    /// and the reference restarts at the scan. 0: it restarts at every failure.
+    pub max_skipped_scans: usize,
 }
 
 impl Default for FrontEndConfig {
@@ -142,6 +146,7 @@ impl Default for FrontEndConfig {
             calibration: CalibrationConfig::default(),
             rotation_search: 0.5,
             trusted_overlap: 0.9,
+            max_skipped_scans: 1,
         }
     }
 }
@@ -163,6 +168,7 @@ impl FrontEndConfig {
         check("rotation_search", self.rotation_search, 0.0, 3.2, "[0, 3.2] rad")?;
         check("trusted_overlap", self.trusted_overlap, 0.0, 1.0, "[0, 1]")?;
         check("gate_inflation", self.gate_inflation, 1.0, 1e6, "[1, 1e6]")?;
+        check("max_skipped_scans", self.max_skipped_scans as f64, 0.0, 1000.0, "[0, 1000]")?;
         Ok(())
     }
 }
@@ -256,6 +262,11 @@ pub struct ScanOdometry {
     gate: f64,
     stats: FrontEndStats,
     iterations: usize,
+    /// Failed or rejected matches since the last accepted one.
+    failures_in_a_row: usize,
+    /// The additive covariance of the previous scan's pose in the keyframe when it was
+    /// placed there by the wheels through skipped scans (`None` after a match).
+    skipped_cov: Option<Matrix3<f64>>,
 }
 
 /// A match the gate accepted, as an increment from the previous scan.
@@ -265,6 +276,10 @@ struct Accepted {
     info_s: Matrix3<f64>,
     cov_s: Matrix3<f64>,
     with_wheels: bool,
+    /// Whether scans were skipped since the last match: the increment then also takes back
+    /// the wheels' error on them, and is used alone (fused with this step's wheels it would
+    /// mostly keep that error).
+    after_skip: bool,
 }
 
 impl ScanOdometry {
@@ -297,6 +312,8 @@ impl ScanOdometry {
             gate,
             stats: FrontEndStats::default(),
             iterations: 0,
+            failures_in_a_row: 0,
+            skipped_cov: None,
         })
     }
 
@@ -365,8 +382,9 @@ impl ScanOdometry {
         wheel: Option<(Pose2, Matrix3<f64>)>,
         raw_wheel: Option<Pose2>,
     ) -> ((Pose2, Matrix3<f64>), StepStatus) {
-        let Accepted { m, u_s, info_s, cov_s, with_wheels } = accepted;
-        let (u_s, info_s, cov_s, with_wheels) = (*u_s, *info_s, *cov_s, *with_wheels);
+        let Accepted { m, u_s, info_s, cov_s, with_wheels, after_skip } = accepted;
+        let (u_s, info_s, cov_s) = (*u_s, *info_s, *cov_s);
+        let with_wheels = *with_wheels && !*after_skip;
         let degenerate = m.degenerate.is_some();
         let (increment, status) = match wheel {
             Some((u_w, q)) if with_wheels => {
@@ -384,10 +402,10 @@ impl ScanOdometry {
                     _ => ((u_f, cov_f), StepStatus::Fused),
                 }
             }
-            // No wheels, or wheels that disagree with a match that continues the motion:
-            // the match alone.
+            // No wheels, wheels that disagree with a match that continues the motion, or a
+            // match after skipped scans: the match alone.
             _ => {
-                if wheel.is_some() {
+                if wheel.is_some() && !*after_skip {
                     self.stats.wheel_outliers += 1;
                 }
                 (
@@ -418,6 +436,7 @@ impl ScanOdometry {
         self.newest = (self.keyframes.len() > 1)
             .then(|| Reference::new(self.keyframes.back().map(|k| (&k.points, Pose2::IDENTITY))));
         self.keyframe_from_previous = Pose2::IDENTITY;
+        self.skipped_cov = None;
         self.stats.keyframes += 1;
     }
 
@@ -511,14 +530,23 @@ impl ScanOdometry {
                 // in u.
                 let j2 = t_kp.j_compose_wrt_second();
                 let u_s = t_kp.between(&m.pose);
-                let info_s = j2.transpose() * m.information * j2;
-                let cov_s = invert_information(&info_s);
+                let mut info_s = j2.transpose() * m.information * j2;
+                let mut cov_s = invert_information(&info_s);
+                // After skipped scans the previous pose in the keyframe is the wheels', and
+                // the match, absolute in the keyframe, takes their error back: the
+                // increment carries that error's covariance too.
+                if let Some(skipped) = self.skipped_cov {
+                    let (ja, _) = t_kp.j_between(&m.pose);
+                    cov_s += ja * skipped * ja.transpose();
+                    info_s = invert_information(&cov_s);
+                }
                 out.scan_only = Some((u_s, cov_s));
                 out.inliers = m.inliers;
                 out.iterations = m.iterations;
                 out.conditioning = m.conditioning;
                 if let Some(with_wheels) = self.gate_accepts(&m, &u_s, &cov_s, wheel.as_ref()) {
-                    accepted = Some(Accepted { m, u_s, info_s, cov_s, with_wheels });
+                    let after_skip = self.skipped_cov.is_some();
+                    accepted = Some(Accepted { m, u_s, info_s, cov_s, with_wheels, after_skip });
                     break;
                 }
             }
@@ -542,13 +570,28 @@ impl ScanOdometry {
                 out.failure = failure;
             }
             out.increment = wheel;
-            self.restart(points);
-            out.keyframe = true;
+            self.failures_in_a_row += 1;
+            match wheel {
+                // The reference is kept: the next scan is matched against it from this scan's
+                // pose by the wheels, which that match corrects.
+                Some((u, q)) if self.failures_in_a_row <= self.config.max_skipped_scans => {
+                    let before = self.skipped_cov.unwrap_or_else(Matrix3::zeros);
+                    let (j1, j2) = (t_kp.j_compose_wrt_first(&u), t_kp.j_compose_wrt_second());
+                    self.skipped_cov = Some(j1 * before * j1.transpose() + j2 * q * j2.transpose());
+                    self.keyframe_from_previous = t_kp.compose(&u);
+                }
+                _ => {
+                    self.restart(points);
+                    out.keyframe = true;
+                }
+            }
             if let Some((u, _)) = wheel {
                 self.last_increment = u;
             }
             return Ok(out);
         };
+        self.failures_in_a_row = 0;
+        self.skipped_cov = None;
         let (increment, status) = self.fuse(&accepted, wheel, raw_wheel);
         out.status = status;
         out.increment = Some(increment);
@@ -635,6 +678,48 @@ mod tests {
         assert_eq!(step.increment, wheel(odo));
         let stats = fe.stats();
         assert_eq!((stats.rejected, stats.scans), (1, 2));
+    }
+
+    /// A scan that cannot be matched between two that can, with wheels that are 0.1 rad off
+    /// on it: with the reference kept, the next scan is matched against the old keyframe
+    /// from the wheels' guess and its increment takes the wheels' error back, so the chain
+    /// ends where the robot is; restarted at the failed scan (`max_skipped_scans = 0`), the
+    /// wheels' error stays in it.
+    #[test]
+    fn a_failed_scan_keeps_the_reference_and_the_next_match_corrects_the_wheels() {
+        let empty = LaserScan::new(1.0, vec![], vec![], 0.05, 30.0, Pose2::IDENTITY).expect("ok");
+        let step_u = Pose2::new(0.1, 0.0, 0.05);
+        let (mut kept_end, mut restarted_end) = (Pose2::IDENTITY, Pose2::IDENTITY);
+        for max_skipped_scans in [3, 0] {
+            let mut config = FrontEndConfig { max_skipped_scans, ..FrontEndConfig::default() };
+            config.calibration.noise = false;
+            let mut fe = ScanOdometry::new(IncrementSource::Fused, config, noise()).expect("ok");
+            let mut pose = Pose2::IDENTITY;
+            let mut estimate = Pose2::IDENTITY;
+            fe.step(&room_scan(&pose, 4.0, 3.0), None).expect("ok");
+            for k in 0..3 {
+                pose = pose.compose(&step_u);
+                let (scan, odo) = if k == 1 {
+                    (empty.clone(), Pose2::new(0.1, 0.0, 0.15)) // wheels 0.1 rad off
+                } else {
+                    (room_scan(&pose, 4.0, 3.0), step_u)
+                };
+                let s = fe.step(&scan, wheel(odo)).expect("ok");
+                if k == 1 {
+                    assert_eq!(s.status, StepStatus::Failed);
+                    assert_eq!(s.keyframe, max_skipped_scans == 0, "{s:?}");
+                }
+                estimate = estimate.compose(&s.increment.expect("an increment").0);
+            }
+            let error = estimate.between(&pose);
+            if max_skipped_scans > 0 {
+                kept_end = error;
+            } else {
+                restarted_end = error;
+            }
+        }
+        assert!(kept_end.to_vector().norm() < 2e-3, "{kept_end}");
+        assert!(restarted_end.theta.abs() > 0.05, "{restarted_end}");
     }
 
     #[test]

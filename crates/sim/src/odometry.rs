@@ -71,6 +71,7 @@ impl OdometryConfig {
                 lateral_fraction: 0.05,
                 heading_per_meter: 0.05,
                 heading_fraction: 0.05,
+                translation_per_radian: 0.0,
                 floor: [1e-8, 1e-8, 1e-8],
             },
             ..Self::exact()

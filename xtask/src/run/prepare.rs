@@ -127,6 +127,7 @@ pub(crate) fn scaled_noise(noise: &OdometryNoise, k: f64) -> OdometryNoise {
         lateral_fraction: noise.lateral_fraction * k,
         heading_per_meter: noise.heading_per_meter * k,
         heading_fraction: noise.heading_fraction * k,
+        translation_per_radian: noise.translation_per_radian * k,
         floor: noise.floor,
     }
 }
