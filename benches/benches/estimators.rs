@@ -3,6 +3,9 @@
 //!
 //! - `global_ekf/update_one_pairing`, `update_ten_pairings`, `predict`, and
 //!   `local_ekf/change_of_base_and_add`: on a map of oriented points;
+//! - `robocentric/predict`: one prediction of the single-map robocentric EKF on a map of
+//!   oriented points, the change of base of every element to the new robot frame (`O(N²)`),
+//!   at sizes whose covariance no longer fits in the caches (1500 points: 161 MB);
 //! - `shape_ekf/add_and_constrain`: one new segment added to a map of `n` wall segments
 //!   (3 m, at multiples of 90°) and related to them: the nearest-neighbour search over the
 //!   `n` walls and three relations, then the perfect update (`O(N²)`); against
@@ -14,7 +17,9 @@ use std::hint::black_box;
 use criterion::{BatchSize, BenchmarkId, criterion_main};
 use nalgebra::{Matrix2, Matrix3};
 use segslam_association::KnownCorrespondences;
-use segslam_estimators::{EkfConfig, Estimator, GlobalEkf, LocalEkf, ShapeEkf, ShapeEkfConfig};
+use segslam_estimators::{
+    EkfConfig, Estimator, GlobalEkf, LocalEkf, Robocentric, ShapeEkf, ShapeEkfConfig,
+};
 use segslam_geometry::{Gaussian, Observation, Pose2, Segment};
 
 /// Oriented points on a circle around the robot, labelled `0..n`.
@@ -55,6 +60,16 @@ fn benches() {
     let mut c = segslam_benches::criterion();
     let start = Gaussian::new(Pose2::IDENTITY, Matrix3::identity() * 1e-4).expect("valid");
     let q = Matrix3::identity() * 2.5e-5;
+    for n in [500usize, 1500] {
+        let obs = observations(n);
+        let mut rc = mapped(Robocentric::new(EkfConfig::paper(), &start).expect("ekf"), &obs);
+        let mut group = c.benchmark_group("estimators/robocentric");
+        group.sample_size(10);
+        group.bench_with_input(BenchmarkId::new("predict", n), &n, |b, _| {
+            b.iter(|| rc.predict(black_box(&Pose2::new(0.1, 0.0, 0.01)), &q).expect("predict"));
+        });
+        group.finish();
+    }
     for n in [100usize, 300, 500] {
         let obs = observations(n);
         let global = mapped(GlobalEkf::new(EkfConfig::paper(), &start).expect("ekf"), &obs);

@@ -293,10 +293,12 @@ impl SpMapFilter {
             }
         }
         // Rows: P_X· ← D_X P_X· + A_X P_R· (D = I for perturbations; reads the robot rows,
-        // which this pass leaves alone).
-        for &(o, d, ax, dx) in &a {
-            for c in 0..n {
-                let pr = Vector3::new(self.p[(0, c)], self.p[(1, c)], self.p[(2, c)]);
+        // which this pass leaves alone). Column by column: the matrix is column-major, so
+        // each column's rows are read and written in order (element by element along a row
+        // of the matrix, every access was a cache miss: 293 ms a step at 1404 features).
+        for c in 0..n {
+            let pr = Vector3::new(self.p[(0, c)], self.p[(1, c)], self.p[(2, c)]);
+            for &(o, d, ax, dx) in &a {
                 let add = ax * pr;
                 if let Some(dx) = dx {
                     let own = Vector3::from_fn(|r, _| if r < d { self.p[(o + r, c)] } else { 0.0 });

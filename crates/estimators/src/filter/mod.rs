@@ -426,18 +426,47 @@ impl SpMapFilter {
             return;
         }
         self.touch();
-        const B: usize = 64;
+        self.for_each_block_pair(|lower, upper| *upper = *lower);
+        self.upper_stale = false;
+    }
+
+    /// Runs `f(&mut P[i, j], &mut P[j, i])` for every `i > j`, in cache blocks of columns: a
+    /// block below the diagonal is read in place, its mirror above it through a copy
+    /// (`B x B`), so every access runs down a column of the column-major matrix.
+    fn for_each_block_pair(&mut self, mut f: impl FnMut(&mut f64, &mut f64)) {
+        const B: usize = 32;
         let n = self.dim();
+        let mut mirror = [0.0f64; B * B];
         for jb in (0..n).step_by(B) {
-            for ib in (jb..n).step_by(B) {
-                for j in jb..(jb + B).min(n) {
-                    for i in ib.max(j + 1)..(ib + B).min(n) {
-                        self.p[(j, i)] = self.p[(i, j)];
+            let je = (jb + B).min(n);
+            // The diagonal block.
+            for j in jb..je {
+                for i in j + 1..je {
+                    let (mut lo, mut up) = (self.p[(i, j)], self.p[(j, i)]);
+                    f(&mut lo, &mut up);
+                    self.p[(i, j)] = lo;
+                    self.p[(j, i)] = up;
+                }
+            }
+            for ib in (je..n).step_by(B) {
+                let ie = (ib + B).min(n);
+                // mirror[(i − ib) B + (j − jb)] = P[j, i]: column i, rows jb..je.
+                for i in ib..ie {
+                    let col = &self.p.col_as_slice(i)[jb..je];
+                    mirror[(i - ib) * B..(i - ib) * B + (je - jb)].copy_from_slice(col);
+                }
+                for j in jb..je {
+                    let col = &mut self.p.col_as_slice_mut(j)[ib..ie];
+                    for (k, lo) in col.iter_mut().enumerate() {
+                        f(lo, &mut mirror[k * B + (j - jb)]);
                     }
+                }
+                for i in ib..ie {
+                    let col = &mut self.p.col_as_slice_mut(i)[jb..je];
+                    col.copy_from_slice(&mirror[(i - ib) * B..(i - ib) * B + (je - jb)]);
                 }
             }
         }
-        self.upper_stale = false;
     }
 
     /// The 3x3 block `P[a.., b..]` (padded with zeros outside `da x db`).
@@ -463,9 +492,15 @@ impl SpMapFilter {
         rows: std::ops::Range<usize>,
     ) -> Result<(), EstimatorError> {
         let n = self.dim();
+        let hi = rows.end.min(n);
+        let lo = rows.start.min(hi);
+        // Every `P[i, j]` with `i` in `rows`, read from the lower triangle column by column
+        // (the matrix is column-major): `j ≤ i` in column `j`, `j > i` in column `i`.
+        let finite = |s: &[f64]| s.iter().all(|v| v.is_finite());
         let ok = self.robot.is_finite()
             && self.elements.iter().all(|e| e.estimate.is_finite())
-            && (0..n).all(|j| rows.clone().all(|i| self.get(i, j).is_finite()));
+            && (0..hi).all(|j| finite(&self.p.col_as_slice(j)[lo.max(j)..hi]))
+            && (lo..hi).all(|i| finite(&self.p.col_as_slice(i)[i + 1..n]));
         if ok { Ok(()) } else { Err(EstimatorError::Diverged { step }) }
     }
 
@@ -477,14 +512,11 @@ impl SpMapFilter {
             self.sync_upper();
             return;
         }
-        let n = self.dim();
-        for j in 0..n {
-            for i in j + 1..n {
-                let v = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
-                self.p[(i, j)] = v;
-                self.p[(j, i)] = v;
-            }
-        }
+        self.for_each_block_pair(|lower, upper| {
+            let v = 0.5 * (*lower + *upper);
+            *lower = v;
+            *upper = v;
+        });
     }
 
     /// The full covariance, mutable, for code that updates the whole matrix (the perfect
@@ -748,5 +780,77 @@ impl SpMapFilter {
         self.full
             .get_or_init(|| Mat::from_fn(self.dim(), self.dim(), |i, j| self.get(i, j)))
             .as_ref()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A filter of dimension `3 + 3 k` (`k` frames) whose covariance is `f(i, j)`.
+    fn filled(k: usize, f: impl Fn(usize, usize) -> f64) -> SpMapFilter {
+        let start = Gaussian { mean: Pose2::IDENTITY, cov: Matrix3::identity() };
+        let mut filter =
+            SpMapFilter::new(&start, &EkfConfig::paper(), BasePolicy::World).expect("valid");
+        for i in 0..k {
+            filter.add_frame(Pose2::new(i as f64, 0.0, 0.0));
+        }
+        let n = filter.dim();
+        assert_eq!(n, 3 + 3 * k);
+        for j in 0..n {
+            for i in 0..n {
+                filter.p[(i, j)] = f(i, j);
+            }
+        }
+        filter
+    }
+
+    /// The blocked passes over both triangles (blocks of 32, a dimension that is not a
+    /// multiple of it) against the plain loops.
+    #[test]
+    fn the_blocked_mirror_and_average_match_the_plain_loops() {
+        let f = |i: usize, j: usize| (i * 131 + j * 7) as f64 * 0.25 - (j * j) as f64;
+        let mut filter = filled(33, f); // n = 102
+        let n = filter.dim();
+        filter.symmetrize();
+        for j in 0..n {
+            for i in 0..n {
+                let want = if i == j { f(i, j) } else { 0.5 * (f(i, j) + f(j, i)) };
+                assert_eq!(filter.p[(i, j)].to_bits(), want.to_bits(), "({i}, {j})");
+            }
+        }
+        let mut filter = filled(33, f);
+        filter.upper_stale = true;
+        filter.sync_upper();
+        assert!(!filter.upper_stale);
+        for j in 0..n {
+            for i in 0..n {
+                let want = if i >= j { f(i, j) } else { f(j, i) };
+                assert_eq!(filter.p[(i, j)].to_bits(), want.to_bits(), "({i}, {j})");
+            }
+        }
+    }
+
+    /// `check_finite` sees a non-finite entry of the rows it checks wherever it sits in the
+    /// lower triangle, and ignores the rows it does not check and the (mirror) upper one.
+    #[test]
+    fn check_finite_reads_every_entry_of_its_rows_from_the_lower_triangle() {
+        let n = 3 + 3 * 20;
+        for (i, j) in [(0, 0), (5, 2), (2, 5), (40, 10), (10, 40), (62, 62), (62, 0)] {
+            let mut filter = filled(20, |_, _| 1.0);
+            let (a, b) = if i >= j { (i, j) } else { (j, i) };
+            filter.p[(a, b)] = f64::NAN;
+            for rows in [0..3, 0..n, 9..12, 40..41] {
+                let hit = rows.contains(&i) || rows.contains(&j);
+                assert_eq!(
+                    filter.check_finite("test", rows.clone()).is_err(),
+                    hit,
+                    "{i} {j} {rows:?}"
+                );
+            }
+        }
+        let mut filter = filled(20, |_, _| 1.0);
+        filter.p[(2, 50)] = f64::NAN; // upper triangle: not read
+        assert!(filter.check_finite("test", 0..n).is_ok());
     }
 }
