@@ -60,32 +60,34 @@ fn xtask(args: &[&str], extra: &[&Path]) -> String {
     said
 }
 
-/// The intel log converted to a bag runs to the same trajectory and map as the CARMEN log,
-/// byte for byte (the first 3000 scans here; the whole log in the note of issue 20), and
-/// the bag converted back to CARMEN reads again.
+/// The aces log converted to a bag runs to the same trajectory and map as the CARMEN log,
+/// byte for byte (the first 3000 scans here), and the bag converted back to CARMEN reads
+/// again. (Not intel: a bag is in time order, and 631 of intel's scans carry timestamps
+/// that go back, so its CARMEN run keeps the file order and the embedded odometry, which a
+/// bag of its timestamps cannot give.)
 #[test]
-fn intel_as_a_bag_gives_the_carmen_trajectory_byte_for_byte() {
+fn aces_as_a_bag_gives_the_carmen_trajectory_byte_for_byte() {
     if std::env::var_os("SEGSLAM_DATA").is_none() {
-        eprintln!("SKIPPED: SEGSLAM_DATA is unset (the intel log is needed)");
+        eprintln!("SKIPPED: SEGSLAM_DATA is unset (the aces log is needed)");
         return;
     }
-    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR")).join("ros2-intel");
+    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR")).join("ros2-aces");
     let _ = std::fs::remove_dir_all(&tmp);
     std::fs::create_dir_all(&tmp).unwrap();
-    let bag = tmp.join("intel-bag");
-    let said = xtask(&["convert", "--dataset", "intel", "--out"], &[&bag]);
-    assert!(said.contains("13631 scans, 26915 odometry messages, 1 static transforms"), "{said}");
+    let bag = tmp.join("aces-bag");
+    let said = xtask(&["convert", "--dataset", "aces", "--out"], &[&bag]);
+    assert!(said.contains("7374 scans, 7375 odometry messages, 1 static transforms"), "{said}");
     let common = ["run", "--estimator", "ekf", "--quiet", "--no-plots", "--max-scans", "3000"];
     let (carmen, from_bag) = (tmp.join("carmen"), tmp.join("bag"));
     let mut args = common.to_vec();
-    args.extend(["--dataset", "intel", "--out"]);
+    args.extend(["--dataset", "aces", "--out"]);
     xtask(&args, &[&carmen]);
     let mut args = common.to_vec();
     args.push("--input");
     let said = xtask(&args, &[&bag, Path::new("--out"), &from_bag]);
     assert!(
         said.contains("3000 of 3000 scans with their exact beam layout")
-            || said.contains("13631 of 13631 scans with their exact beam layout"),
+            || said.contains("7374 of 7374 scans with their exact beam layout"),
         "{said}"
     );
     for file in ["trajectory.tum", "odometry.tum", "map.json"] {
@@ -93,9 +95,9 @@ fn intel_as_a_bag_gives_the_carmen_trajectory_byte_for_byte() {
         let b = std::fs::read(from_bag.join(file)).unwrap();
         assert!(a == b, "{file} differs between the CARMEN and the bag run");
     }
-    let clf = tmp.join("intel-back.clf.gz");
+    let clf = tmp.join("aces-back.clf.gz");
     let said = xtask(&["convert", "--input"], &[&bag, Path::new("--out"), &clf]);
-    assert!(said.contains("13631 scans, 26915 odometry messages"), "{said}");
+    assert!(said.contains("7374 scans, 7375 odometry messages"), "{said}");
     std::fs::remove_dir_all(&tmp).unwrap();
 }
 

@@ -85,7 +85,11 @@ pub const DATASETS: &[DatasetSpec] = &[
         relations_matchable: true,
         flaser_max_range: 81.83,
         front_laser_offset: None,
-        order: RecordOrder::Timestamp,
+        // File order: the timestamps of 631 of its 13631 scans go back in time (one 0.18 s
+        // early, three scans later in the file), while their embedded odometry and their
+        // beams (a rotation of 5-6° per scan in the turns) follow the file. Sorted by time,
+        // such a scan landed three scans late and matched 15° behind the robot.
+        order: RecordOrder::File,
         role: DatasetRole::Tuning,
     },
     DatasetSpec {

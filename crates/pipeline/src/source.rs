@@ -101,7 +101,9 @@ pub enum ReferenceKind {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum CarmenOdometry {
-    /// `ODOM` lines when the log has any, otherwise the poses embedded in the laser lines.
+    /// `ODOM` lines when the log has any and its scans' timestamps never go back, otherwise
+    /// the poses embedded in the laser lines (a scan whose timestamp is wrong would take the
+    /// wheels' pose of another instant; its embedded pose is its own).
     #[default]
     Auto,
     /// The `ODOM` lines, interpolated at the scan timestamps.
@@ -197,8 +199,18 @@ impl Source {
     ) -> Result<Self, PipelineError> {
         let name = name.into();
         let has_lines = log.num_odometry() > 0;
+        let stamps: Vec<f64> = log
+            .records
+            .iter()
+            .filter_map(|r| match r {
+                CarmenRecord::Scan(s) => Some(s.scan.timestamp),
+                CarmenRecord::Odometry(_) => None,
+            })
+            .collect();
+        let monotonic = stamps.windows(2).all(|w| w[1] >= w[0]);
         let origin = match (odometry, has_lines) {
-            (CarmenOdometry::Auto | CarmenOdometry::OdomLines, true) => OdometryOrigin::Messages,
+            (CarmenOdometry::Auto, true) if monotonic => OdometryOrigin::Messages,
+            (CarmenOdometry::OdomLines, true) => OdometryOrigin::Messages,
             (CarmenOdometry::OdomLines, false) => {
                 return Err(PipelineError::Source {
                     source_name: name,

@@ -351,3 +351,53 @@ fn the_first_500_scans_of_intel() {
         assert!(rel.trans_mean <= 2.0 * odo.trans_mean + 0.02, "{name}: {rel:?} vs {odo:?}");
     }
 }
+
+/// `auto` takes the ODOM lines while the scans' timestamps never go back, and the odometry
+/// embedded in the laser lines otherwise (a scan whose timestamp is wrong would be given the
+/// wheels' pose of another instant), read in file order.
+#[test]
+fn auto_odometry_falls_back_to_the_embedded_poses_when_scan_timestamps_go_back() {
+    let text = corridor_log();
+    let reader = |text: &str| {
+        let config = CarmenConfig {
+            order: segslam_io::carmen::RecordOrder::File,
+            ..CarmenConfig::default()
+        };
+        let reader = CarmenReader::from_reader(
+            std::io::Cursor::new(text.as_bytes().to_vec()),
+            "c.clf",
+            config,
+        )
+        .expect("reader");
+        CarmenLog::from_carmen_reader(reader).expect("log")
+    };
+    let source = Source::carmen(reader(&text), "c", CarmenOdometry::Auto).expect("source");
+    assert_eq!(source.info().odometry, segslam_pipeline::OdometryOrigin::Messages);
+    // The third scan's timestamp moved 0.5 s back, behind the second's.
+    let mut seen = 0;
+    let shifted: String = text
+        .lines()
+        .map(|l| {
+            if !l.starts_with("FLASER") {
+                return format!("{l}\n");
+            }
+            seen += 1;
+            if seen != 3 {
+                return format!("{l}\n");
+            }
+            let mut f: Vec<String> = l.split_whitespace().map(str::to_string).collect();
+            let n = f.len();
+            for i in [n - 3, n - 1] {
+                let t: f64 = f[i].parse().expect("timestamp");
+                f[i] = format!("{:.6}", t - 0.5);
+            }
+            format!("{}\n", f.join(" "))
+        })
+        .collect();
+    let log = reader(&shifted);
+    let source = Source::carmen(log, "c", CarmenOdometry::Auto).expect("source");
+    assert_eq!(source.info().odometry, segslam_pipeline::OdometryOrigin::Embedded);
+    // Asked for, the ODOM lines are still taken.
+    let source = Source::carmen(reader(&shifted), "c", CarmenOdometry::OdomLines).expect("ok");
+    assert_eq!(source.info().odometry, segslam_pipeline::OdometryOrigin::Messages);
+}

@@ -109,8 +109,9 @@ impl FlaserAngles {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RecordOrder {
-    /// A stable sort by `ipc_timestamp` (the Intel log is not in time order); records with
-    /// equal timestamps keep their file order.
+    /// A stable sort by `ipc_timestamp`; records with equal timestamps keep their file
+    /// order. (The Intel log's file order is not its timestamps' order, and there the file
+    /// is right: its dataset preset reads it in [`File`](Self::File) order.)
     #[default]
     Timestamp,
     /// File order (the Belgioioso corrected log, whose timestamps are truncated).
