@@ -187,7 +187,8 @@ impl Source {
         Self { info, events: Box::new(events.into_iter().map(Ok)) }
     }
 
-    /// A CARMEN log (sorted by time by its reader), named `name`.
+    /// A CARMEN log in the order its reader kept (by time, or the file's for a log whose
+    /// timestamps go back, as intel's), named `name`.
     ///
     /// # Errors
     /// [`PipelineError::Source`] when `odometry` asks for `ODOM` lines and the log has none,
