@@ -305,11 +305,10 @@ impl OdometryCalibrator {
             }
         }
         if self.config.noise {
-            if let Some(sol) = nonnegative_least_squares(&self.trans_n, &self.trans_b) {
-                s.noise.distance_fraction = sol.x.sqrt();
-                s.noise.lateral_fraction = sol.y.sqrt();
-                s.noise.translation_per_radian = sol.z.sqrt();
-            }
+            let sol = nonnegative_least_squares(&self.trans_n, &self.trans_b);
+            s.noise.distance_fraction = sol.x.sqrt();
+            s.noise.lateral_fraction = sol.y.sqrt();
+            s.noise.translation_per_radian = sol.z.sqrt();
             if let Some(sol) = nonnegative_2x2(&self.head_n, &self.head_b) {
                 s.noise.heading_per_meter = sol.x.sqrt();
                 s.noise.heading_fraction = sol.y.sqrt();
@@ -333,10 +332,10 @@ fn nonnegative_2x2(n: &Matrix2<f64>, b: &Vector2<f64>) -> Option<Vector2<f64>> {
 
 /// `argmin zᵀ N z − 2 bᵀ z` over `z ≥ 0` (`N` symmetric positive semi-definite): the best
 /// unconstrained solution of every set of free coefficients (the others at zero), the
-/// feasible one of least cost. `None` if no set can be solved.
-fn nonnegative_least_squares(n: &Matrix3<f64>, b: &Vector3<f64>) -> Option<Vector3<f64>> {
+/// feasible one of least cost (zero if none is).
+fn nonnegative_least_squares(n: &Matrix3<f64>, b: &Vector3<f64>) -> Vector3<f64> {
     let cost = |z: &Vector3<f64>| (z.transpose() * n * z)[(0, 0)] - 2.0 * z.dot(b);
-    let mut best: Option<(f64, Vector3<f64>)> = Some((0.0, Vector3::zeros()));
+    let mut best = (0.0, Vector3::zeros());
     for set in 1u8..8 {
         let free: Vec<usize> = (0..3).filter(|i| set & (1 << i) != 0).collect();
         let k = free.len();
@@ -353,11 +352,11 @@ fn nonnegative_least_squares(n: &Matrix3<f64>, b: &Vector3<f64>) -> Option<Vecto
             z[f] = x[i];
         }
         let c = cost(&z);
-        if best.is_none_or(|(bc, _)| c < bc) {
-            best = Some((c, z));
+        if c < best.0 {
+            best = (c, z);
         }
     }
-    best.map(|(_, z)| z)
+    best.1
 }
 
 #[cfg(test)]
@@ -493,11 +492,11 @@ mod tests {
         let n = Matrix3::new(2.0, 1.0, 0.0, 1.0, 2.0, 0.0, 0.0, 0.0, 1.0);
         let b = Vector3::new(1.0, -1.0, 0.5);
         // Free solution: (1, -1, 0.5): negative. The best with x1 = 0: (0.5, 0, 0.5).
-        let z = nonnegative_least_squares(&n, &b).expect("solvable");
+        let z = nonnegative_least_squares(&n, &b);
         assert!((z - Vector3::new(0.5, 0.0, 0.5)).norm() < 1e-12, "{z}");
         // A free solution that is already feasible is kept.
         let b = Vector3::new(3.0, 3.0, 2.0);
-        let z = nonnegative_least_squares(&n, &b).expect("solvable");
+        let z = nonnegative_least_squares(&n, &b);
         assert!((z - Vector3::new(1.0, 1.0, 2.0)).norm() < 1e-12, "{z}");
     }
 
