@@ -200,15 +200,8 @@ impl Source {
     ) -> Result<Self, PipelineError> {
         let name = name.into();
         let has_lines = log.num_odometry() > 0;
-        let stamps: Vec<f64> = log
-            .records
-            .iter()
-            .filter_map(|r| match r {
-                CarmenRecord::Scan(s) => Some(s.scan.timestamp),
-                CarmenRecord::Odometry(_) => None,
-            })
-            .collect();
-        let monotonic = stamps.windows(2).all(|w| w[1] >= w[0]);
+        let stamps = || log.scans().map(|s| s.scan.timestamp);
+        let monotonic = stamps().zip(stamps().skip(1)).all(|(a, b)| b >= a);
         let origin = match (odometry, has_lines) {
             (CarmenOdometry::Auto, true) if monotonic => OdometryOrigin::Messages,
             (CarmenOdometry::OdomLines, true) => OdometryOrigin::Messages,
