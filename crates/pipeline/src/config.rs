@@ -200,10 +200,16 @@ impl RunConfig {
                 },
                 carmen: CarmenOdometry::Auto,
                 // Chosen on intel and mit-csail (`docs/scan-matching.md`): dead reckoning
-                // on the fused increments is 1.74 and 0.59 m against the wheels' 7.38 and
-                // 1.68 m, and ekf + ekf-shape together 4.86 m against 5.98 m.
+                // on the fused increments is 0.31 and 0.063 m against the wheels' 7.37 and
+                // 1.68 m.
                 increments: IncrementSource::Fused,
-                front_end: FrontEndConfig::default(),
+                // Every benchmark log's laser is a SICK LMS: its scan is half a turn of a
+                // mirror at 75 Hz, taken out of the scans while the robot turns (chosen on
+                // intel and mit-csail with the sweep's other values, `docs/scan-matching.md`).
+                front_end: FrontEndConfig {
+                    sweep_time: segslam_scanmatch::SICK_LMS_SWEEP_TIME,
+                    ..FrontEndConfig::default()
+                },
             },
             update: UpdatePolicy { min_distance: 0.05, min_rotation: 2f64.to_radians() },
             association: AssociatorConfig::Jcbb(jcbb),

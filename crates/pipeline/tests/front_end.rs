@@ -126,3 +126,42 @@ fn increments_round_trip_and_bad_front_end_configs_are_refused() {
     let e = RunConfig::from_toml(&text.replace("scan-matched", "lidar")).expect_err("bad name");
     assert!(e.to_string().contains("lidar") || e.to_string().contains("variant"), "{e}");
 }
+
+/// mit-csail, the front end alone (dead reckoning on the fused increments, the `real`
+/// preset), the whole log: its relations error below plain scan matching's published
+/// 0.106 m (Kümmerle et al. 2009, `../shared/datasets/README.md`), with its odometry's
+/// stalls caught. One wrong match in a fast turn is worth 0.3-1 m of this mean
+/// (`docs/scan-matching.md`): before the scans were de-skewed, the stalls caught and poor
+/// fits retried it was 0.463 m; without the de-skew alone 0.308, without the retry 0.160. Skips when `SEGSLAM_DATA` is unset; fails when it is set and
+/// mit-csail is missing or broken.
+#[test]
+fn mit_csail_front_end_alone_beats_published_scan_matching() {
+    let Some(root) = segslam_io::datasets::data_root() else {
+        println!("skipped: SEGSLAM_DATA is unset (the folder holding the dataset folders)");
+        return;
+    };
+    let d = segslam_io::datasets::Dataset::open(&root, "mit-csail").expect("mit-csail");
+    let relations = d.relations.clone().expect("mit-csail has relations");
+    let mut config = RunConfig::real();
+    config.estimator = config.estimator.with_kind("odometry").expect("registered");
+    let source = Source::carmen(d.log.clone(), "mit-csail", config.odometry.carmen).expect("ok");
+    let mut slam = Slam::new(config).expect("valid configuration");
+    let result = slam.run(source, &RunOptions { max_scans: None }, &mut []).expect("runs");
+    let summary = RunSummary::new(&result, Some(&relations)).expect("summary");
+    let rel = summary.relations.as_ref().expect("relations");
+    let stats = summary.front_end.expect("the front end ran");
+    println!(
+        "mit-csail, front end alone: relations {:.3} m {:.2}° (n {}); {} stalled wheel \
+         increments, {} failed, {} rejected of {} scans",
+        rel.trans_mean,
+        rel.rot_mean_deg,
+        rel.n,
+        stats.stalled_wheels,
+        stats.failed,
+        stats.rejected,
+        stats.scans
+    );
+    assert_eq!(rel.n, 1172, "every relation of mit-csail is among its scans");
+    assert!(rel.trans_mean < 0.106, "{rel:?}");
+    assert!(stats.stalled_wheels > 0, "mit-csail's odometry stalls: {stats:?}");
+}

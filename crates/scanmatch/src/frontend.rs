@@ -130,6 +130,16 @@ pub struct FrontEndConfig {
     /// pose in it taken from the wheels, and the next scan matched against it); one more
     /// and the reference restarts at the scan. 0: it restarts at every failure.
     pub max_skipped_scans: usize,
+    /// Time (s) from a scan's first beam to its last (0: the scan taken at once). The
+    /// robot's motion meanwhile, at the previous increment's velocity, is taken out of the
+    /// scan's points ([`ScanPoints::from_moving_scan`]); a laser that sweeps while the robot
+    /// turns otherwise drifts the heading clockwise.
+    pub sweep_time: f64,
+    /// A match whose residual standard deviation is more than this many times the running
+    /// mean of the accepted ones is a poor fit: the other guesses (and the rotation search)
+    /// are tried too, and the accepted match with the smallest residual taken (0: the first
+    /// accepted match is taken).
+    pub retry_residual_ratio: f64,
 }
 
 impl Default for FrontEndConfig {
@@ -146,7 +156,9 @@ impl Default for FrontEndConfig {
             calibration: CalibrationConfig::default(),
             rotation_search: 0.5,
             trusted_overlap: 0.9,
-            max_skipped_scans: 1,
+            max_skipped_scans: 0,
+            sweep_time: 0.0,
+            retry_residual_ratio: 2.0,
         }
     }
 }
@@ -169,6 +181,8 @@ impl FrontEndConfig {
         check("trusted_overlap", self.trusted_overlap, 0.0, 1.0, "[0, 1]")?;
         check("gate_inflation", self.gate_inflation, 1.0, 1e6, "[1, 1e6]")?;
         check("max_skipped_scans", self.max_skipped_scans as f64, 0.0, 1000.0, "[0, 1000]")?;
+        check("sweep_time", self.sweep_time, 0.0, 1.0, "[0, 1]")?;
+        check("retry_residual_ratio", self.retry_residual_ratio, 0.0, 1e6, "[0, 1e6]")?;
         Ok(())
     }
 }
@@ -231,6 +245,11 @@ pub struct FrontEndStats {
     pub wheel_outliers: usize,
     /// Keyframes made.
     pub keyframes: usize,
+    /// Scans whose wheels reported no motion at all while the match saw the robot move
+    /// (odometry that stalled; its next increment, which catches up, was corrected by the
+    /// motion matched meanwhile).
+    #[serde(default)]
+    pub stalled_wheels: usize,
     /// Mean iterations of the matches.
     pub mean_iterations: f64,
     /// The calibration at the end.
@@ -267,6 +286,34 @@ pub struct ScanOdometry {
     /// The additive covariance of the previous scan's pose in the keyframe when it was
     /// placed there by the wheels through skipped scans (`None` after a match).
     skipped_cov: Option<Matrix3<f64>>,
+    /// The motion matched since the wheels stalled (reported exactly no motion while the
+    /// match saw the robot move; `None` while they report motion): the wheels' next
+    /// non-zero increment covers it too.
+    stalled: Option<Pose2>,
+    /// The running mean of the accepted matches' residual standard deviation (m).
+    typical_std: f64,
+    /// The previous scan's timestamp and the time the last increment took (the velocity
+    /// of the sweep's motion).
+    last_time: Option<f64>,
+    last_dt: Option<f64>,
+}
+
+/// The time (s) of a SICK LMS 2xx scan from its first beam to its last: its mirror turns at
+/// 75 Hz, and a 180° scan is half a turn. The laser of every benchmark log
+/// ([`FrontEndConfig::sweep_time`]).
+pub const SICK_LMS_SWEEP_TIME: f64 = 1.0 / 150.0;
+
+/// The running mean of the residual standard deviation before any match (m): about the
+/// laser's range noise.
+const INITIAL_TYPICAL_STD: f64 = 0.02;
+
+/// The weight of each accepted match in that running mean.
+const TYPICAL_STD_WEIGHT: f64 = 0.05;
+
+/// Whether a wheel increment reports no motion at all (odometry that did not update: a
+/// robot that stands still reports this too, and its match then agrees with it).
+fn is_no_motion(u: &Pose2) -> bool {
+    u.x.abs() < 1e-9 && u.y.abs() < 1e-9 && u.theta.abs() < 1e-9
 }
 
 /// A match the gate accepted, as an increment from the previous scan.
@@ -314,6 +361,10 @@ impl ScanOdometry {
             iterations: 0,
             failures_in_a_row: 0,
             skipped_cov: None,
+            stalled: None,
+            typical_std: INITIAL_TYPICAL_STD,
+            last_time: None,
+            last_dt: None,
         })
     }
 
@@ -440,6 +491,33 @@ impl ScanOdometry {
         self.stats.keyframes += 1;
     }
 
+    /// The sensor's motion over `scan`'s sweep: the last increment's velocity over
+    /// `sweep_time`, in the sensor's frame; none without a sweep time or a plausible interval
+    /// (scan times that go back or jump).
+    fn sweep(&mut self, scan: &LaserScan) -> Pose2 {
+        let dt = self.last_dt;
+        self.last_dt = self.last_time.map(|t| scan.timestamp - t);
+        self.last_time = Some(scan.timestamp);
+        match dt {
+            Some(dt) if self.config.sweep_time > 0.0 && (0.01..=2.0).contains(&dt) => {
+                let f = self.config.sweep_time / dt;
+                let u = self.last_increment;
+                let robot = Pose2::new(f * u.x, f * u.y, f * u.theta);
+                let s = scan.robot_from_sensor;
+                s.inverse().compose(&robot).compose(&s)
+            }
+            _ => Pose2::IDENTITY,
+        }
+    }
+
+    /// Whether the last increment moved the robot (1 cm or 0.01 rad): wheels that report no
+    /// motion then may have stalled; after no motion they report a robot standing still
+    /// (and a match that sees motion then sees people walk by).
+    fn was_moving(&self) -> bool {
+        let u = self.last_increment;
+        u.x.hypot(u.y) >= 0.01 || u.theta.abs() >= 0.01
+    }
+
     fn restart(&mut self, points: ScanPoints) {
         self.keyframes.clear();
         self.new_keyframe(points, Pose2::IDENTITY);
@@ -464,7 +542,20 @@ impl ScanOdometry {
             });
         }
         self.stats.scans += 1;
-        let points = ScanPoints::from_scan(scan, &self.config.points);
+        let sweep = self.sweep(scan);
+        let points = ScanPoints::from_moving_scan(scan, &self.config.points, &sweep);
+        // Wheels that stalled report no motion for some scans, then the whole motion since in
+        // one increment (mit-csail: four scans of 0.2 m each, then 0.85 m and 50° at once);
+        // the motion matched meanwhile is already handed out, so it is taken off.
+        let wheel_stalls =
+            wheel.as_ref().is_some_and(|(u, _)| is_no_motion(u)) && self.was_moving();
+        let wheel = match (wheel, self.stalled) {
+            (Some((u, q)), Some(seen)) if !wheel_stalls => {
+                self.stalled = None;
+                Some((seen.between(&u), q))
+            }
+            (w, _) => w,
+        };
         let raw_wheel = wheel.map(|(u, _)| u);
         let wheel = wheel.map(|(u, q)| {
             let corrected = self.calibrator.correct(&u);
@@ -493,18 +584,20 @@ impl ScanOdometry {
         };
         let t_kp = self.keyframe_from_previous;
         // Guesses: the wheels, then (the wheels may have jumped: a scan whose odometry is
-        // from another time) the previous increment and no motion.
+        // from another time) the previous increment and no motion; wheels that report no
+        // motion at all may have stalled, and the previous increment goes first.
         let mut guesses: Vec<Pose2> = Vec::with_capacity(3);
-        for g in [wheel.map(|(u, _)| u), Some(self.last_increment), Some(Pose2::IDENTITY)]
-            .into_iter()
-            .flatten()
+        let wheel_guess = wheel.map(|(u, _)| u).filter(|_| !wheel_stalls);
+        for g in
+            [wheel_guess, Some(self.last_increment), Some(Pose2::IDENTITY)].into_iter().flatten()
         {
             if guesses.iter().all(|h| h.between(&g).to_vector().norm() > 1e-6) {
                 guesses.push(g);
             }
         }
         let mut failure = None;
-        let mut accepted = None;
+        let mut scan_only = None;
+        let mut accepted: Option<Accepted> = None;
         let mut searched = self.config.rotation_search <= 0.0;
         let mut k = 0;
         while k < guesses.len() {
@@ -540,14 +633,30 @@ impl ScanOdometry {
                     cov_s += ja * skipped * ja.transpose();
                     info_s = invert_information(&cov_s);
                 }
-                out.scan_only = Some((u_s, cov_s));
-                out.inliers = m.inliers;
-                out.iterations = m.iterations;
-                out.conditioning = m.conditioning;
-                if let Some(with_wheels) = self.gate_accepts(&m, &u_s, &cov_s, wheel.as_ref()) {
-                    let after_skip = self.skipped_cov.is_some();
-                    accepted = Some(Accepted { m, u_s, info_s, cov_s, with_wheels, after_skip });
-                    break;
+                scan_only.get_or_insert((u_s, cov_s));
+                let mut verdict = self.gate_accepts(&m, &u_s, &cov_s, wheel.as_ref());
+                if wheel_stalls && verdict != Some(true) {
+                    // Wheels that report no motion while the match sees some did not update:
+                    // the match alone decides.
+                    verdict = Some(false);
+                }
+                if let Some(with_wheels) = verdict {
+                    // A fit much worse than the matches so far is often a wrong minimum (a
+                    // guess from wheels that caught up after stalling, a fast turn): the
+                    // other guesses are tried too, and the best fit taken.
+                    let ratio = self.config.retry_residual_ratio;
+                    let poor = ratio > 0.0 && m.residual_std > ratio * self.typical_std;
+                    if accepted
+                        .as_ref()
+                        .is_none_or(|a: &Accepted| m.residual_std < a.m.residual_std)
+                    {
+                        let after_skip = self.skipped_cov.is_some();
+                        accepted =
+                            Some(Accepted { m, u_s, info_s, cov_s, with_wheels, after_skip });
+                    }
+                    if !poor || searched {
+                        break;
+                    }
                 }
             }
             if k == guesses.len() && !searched {
@@ -559,6 +668,12 @@ impl ScanOdometry {
                     rotation_search(reference, &points, &first, self.config.rotation_search);
                 guesses.push(t_kp.between(&found));
             }
+        }
+        out.scan_only = accepted.as_ref().map(|a| (a.u_s, a.cov_s)).or(scan_only);
+        if let Some(a) = &accepted {
+            out.inliers = a.m.inliers;
+            out.iterations = a.m.iterations;
+            out.conditioning = a.m.conditioning;
         }
         let Some(accepted) = accepted else {
             if out.scan_only.is_some() {
@@ -592,7 +707,14 @@ impl ScanOdometry {
         };
         self.failures_in_a_row = 0;
         self.skipped_cov = None;
-        let (increment, status) = self.fuse(&accepted, wheel, raw_wheel);
+        self.typical_std += TYPICAL_STD_WEIGHT * (accepted.m.residual_std - self.typical_std);
+        let stalled_motion = wheel_stalls && !accepted.with_wheels;
+        let fused_wheel = if stalled_motion { None } else { wheel };
+        let (increment, status) = self.fuse(&accepted, fused_wheel, raw_wheel);
+        if stalled_motion {
+            self.stats.stalled_wheels += 1;
+            self.stalled = Some(self.stalled.unwrap_or(Pose2::IDENTITY).compose(&increment.0));
+        }
         out.status = status;
         out.increment = Some(increment);
         self.last_increment = increment.0;
@@ -611,149 +733,4 @@ impl ScanOdometry {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::test_scans::room_scan;
-
-    fn noise() -> OdometryNoise {
-        crate::test_scans::wheel_noise()
-    }
-
-    fn fixed(source: IncrementSource) -> ScanOdometry {
-        let mut config = FrontEndConfig::default();
-        config.calibration.noise = false;
-        config.calibration.systematic = false;
-        ScanOdometry::new(source, config, noise()).expect("valid")
-    }
-
-    fn wheel(u: Pose2) -> Option<(Pose2, Matrix3<f64>)> {
-        Some((u, noise().covariance(&u)))
-    }
-
-    #[test]
-    fn in_a_room_the_laser_decides_and_in_a_corridor_the_wheels_fill_in_along_it() {
-        let truth = Pose2::new(0.2, 0.03, 0.05);
-        let odo = Pose2::new(0.23, 0.0, 0.04); // the wheels are off by 3 cm, 3 cm, 0.01 rad
-        for (w, h, degenerate) in [(4.0, 3.0, false), (1000.0, 1.0, true)] {
-            let mut fe = fixed(IncrementSource::Fused);
-            let first = fe.step(&room_scan(&Pose2::IDENTITY, w, h), None).expect("ok");
-            assert_eq!(first.status, StepStatus::First);
-            assert!(first.increment.is_none() && first.keyframe);
-            let step = fe.step(&room_scan(&truth, w, h), wheel(odo)).expect("ok");
-            let (u, cov) = step.increment.expect("an increment");
-            assert!((u.y - truth.y).abs() < 1e-3 && (u.theta - truth.theta).abs() < 1e-4, "{u}");
-            if degenerate {
-                assert_eq!(step.status, StepStatus::Degenerate);
-                // Along the corridor only the wheels know: the fused x is theirs.
-                assert!((u.x - odo.x).abs() < 1e-3, "{u}");
-                assert!((cov[(0, 0)] - noise().covariance(&odo)[(0, 0)]).abs() < 1e-6);
-            } else {
-                assert_eq!(step.status, StepStatus::Fused);
-                assert!((u.x - truth.x).abs() < 1e-3, "{u}");
-                assert!(cov[(0, 0)] < 1e-2 * noise().covariance(&odo)[(0, 0)]);
-            }
-        }
-    }
-
-    #[test]
-    fn failed_and_rejected_matches_fall_back_to_the_wheels() {
-        let mut fe = fixed(IncrementSource::ScanMatched);
-        fe.step(&room_scan(&Pose2::IDENTITY, 4.0, 3.0), None).expect("ok");
-        // An empty scan: nothing to match.
-        let empty = LaserScan::new(1.0, vec![], vec![], 0.05, 30.0, Pose2::IDENTITY).expect("ok");
-        let odo = Pose2::new(0.1, 0.0, 0.0);
-        let step = fe.step(&empty, wheel(odo)).expect("ok");
-        assert_eq!(step.status, StepStatus::Failed);
-        assert!(matches!(step.failure, Some(MatchFailure::TooFewPoints { have: 0, .. })));
-        assert_eq!(step.increment, wheel(odo));
-        // The wheels say 0.1 m; the scans say 0.5 m: far outside the gate (and the match is
-        // not trusted whatever its overlap).
-        let mut config = FrontEndConfig { trusted_overlap: 1.0, ..FrontEndConfig::default() };
-        config.calibration.noise = false;
-        let mut fe = ScanOdometry::new(IncrementSource::ScanMatched, config, noise()).expect("ok");
-        fe.step(&room_scan(&Pose2::IDENTITY, 4.0, 3.0), None).expect("ok");
-        let step = fe.step(&room_scan(&Pose2::new(0.5, 0.0, 0.0), 4.0, 3.0), wheel(odo));
-        let step = step.expect("ok");
-        assert_eq!(step.status, StepStatus::Rejected);
-        assert_eq!(step.increment, wheel(odo));
-        let stats = fe.stats();
-        assert_eq!((stats.rejected, stats.scans), (1, 2));
-    }
-
-    /// A scan that cannot be matched between two that can, with wheels that are 0.1 rad off
-    /// on it: with the reference kept, the next scan is matched against the old keyframe
-    /// from the wheels' guess and its increment takes the wheels' error back, so the chain
-    /// ends where the robot is; restarted at the failed scan (`max_skipped_scans = 0`), the
-    /// wheels' error stays in it.
-    #[test]
-    fn a_failed_scan_keeps_the_reference_and_the_next_match_corrects_the_wheels() {
-        let empty = LaserScan::new(1.0, vec![], vec![], 0.05, 30.0, Pose2::IDENTITY).expect("ok");
-        let step_u = Pose2::new(0.1, 0.0, 0.05);
-        let (mut kept_end, mut restarted_end) = (Pose2::IDENTITY, Pose2::IDENTITY);
-        for max_skipped_scans in [3, 0] {
-            let mut config = FrontEndConfig { max_skipped_scans, ..FrontEndConfig::default() };
-            config.calibration.noise = false;
-            let mut fe = ScanOdometry::new(IncrementSource::Fused, config, noise()).expect("ok");
-            let mut pose = Pose2::IDENTITY;
-            let mut estimate = Pose2::IDENTITY;
-            fe.step(&room_scan(&pose, 4.0, 3.0), None).expect("ok");
-            for k in 0..3 {
-                pose = pose.compose(&step_u);
-                let (scan, odo) = if k == 1 {
-                    (empty.clone(), Pose2::new(0.1, 0.0, 0.15)) // wheels 0.1 rad off
-                } else {
-                    (room_scan(&pose, 4.0, 3.0), step_u)
-                };
-                let s = fe.step(&scan, wheel(odo)).expect("ok");
-                if k == 1 {
-                    assert_eq!(s.status, StepStatus::Failed);
-                    assert_eq!(s.keyframe, max_skipped_scans == 0, "{s:?}");
-                }
-                estimate = estimate.compose(&s.increment.expect("an increment").0);
-            }
-            let error = estimate.between(&pose);
-            if max_skipped_scans > 0 {
-                kept_end = error;
-            } else {
-                restarted_end = error;
-            }
-        }
-        assert!(kept_end.to_vector().norm() < 2e-3, "{kept_end}");
-        assert!(restarted_end.theta.abs() > 0.05, "{restarted_end}");
-    }
-
-    #[test]
-    fn bad_input_is_an_error_and_bad_configs_are_refused() {
-        let mut fe = fixed(IncrementSource::Fused);
-        let scan = room_scan(&Pose2::IDENTITY, 4.0, 3.0);
-        let e = fe.step(&scan, Some((Pose2::new(f64::NAN, 0.0, 0.0), Matrix3::identity())));
-        assert!(matches!(e, Err(ScanMatchError::Input { what: "wheel increment", .. })));
-        let bad = FrontEndConfig { gate_confidence: 1.0, ..FrontEndConfig::default() };
-        assert!(ScanOdometry::new(IncrementSource::Fused, bad, noise()).is_err());
-        let bad = FrontEndConfig { local_map_keyframes: 0, ..FrontEndConfig::default() };
-        assert!(bad.validate().is_err());
-        assert_eq!(IncrementSource::from_name("fused"), Some(IncrementSource::Fused));
-        for name in IncrementSource::NAMES {
-            assert_eq!(IncrementSource::from_name(name).map(IncrementSource::name), Some(name));
-        }
-    }
-
-    #[test]
-    fn a_local_map_of_keyframes_tracks_a_room_exactly() {
-        let mut config = FrontEndConfig { local_map_keyframes: 3, ..FrontEndConfig::default() };
-        config.calibration.noise = false;
-        let mut fe = ScanOdometry::new(IncrementSource::Fused, config, noise()).expect("ok");
-        let mut pose = Pose2::IDENTITY;
-        let mut estimate = Pose2::IDENTITY;
-        let step_u = Pose2::new(0.12, 0.0, 0.06);
-        fe.step(&room_scan(&pose, 4.0, 3.0), None).expect("ok");
-        for _ in 0..20 {
-            pose = pose.compose(&step_u);
-            let odo = Pose2::new(step_u.x * 1.1, 0.01, step_u.theta * 0.9);
-            let s = fe.step(&room_scan(&pose, 4.0, 3.0), wheel(odo)).expect("ok");
-            estimate = estimate.compose(&s.increment.expect("an increment").0);
-        }
-        assert!(estimate.between(&pose).to_vector().norm() < 2e-3, "{estimate} vs {pose}");
-        assert!(fe.stats().keyframes > 3);
-    }
-}
+mod tests;

@@ -23,7 +23,8 @@ mod test_scans;
 pub use calibrate::{CalibrationConfig, CalibrationState, OdometryCalibrator, Systematic};
 pub use error::ScanMatchError;
 pub use frontend::{
-    FrontEndConfig, FrontEndStats, FrontEndStep, IncrementSource, ScanOdometry, StepStatus,
+    FrontEndConfig, FrontEndStats, FrontEndStep, IncrementSource, SICK_LMS_SWEEP_TIME,
+    ScanOdometry, StepStatus,
 };
 pub use icp::{
     CovarianceModel, IcpConfig, MatchFailure, MatchResult, invert_information, match_scan,

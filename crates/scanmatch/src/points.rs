@@ -111,10 +111,33 @@ impl ScanPoints {
     /// infinite, out of the scan's limits) are skipped; an empty scan gives no points.
     #[must_use]
     pub fn from_scan(scan: &LaserScan, config: &PointsConfig) -> Self {
+        Self::from_moving_scan(scan, config, &Pose2::IDENTITY)
+    }
+
+    /// The points with normals of a scan taken while the sensor moved by `sweep` (its motion
+    /// from the first beam to the last, in its own frame): beam `i` of `n` was taken at the
+    /// fraction `f = i/(n − 1) − ½` of the sweep from its middle, and its point is moved into
+    /// the sensor's frame at the middle, `(f x, f y, f θ) ⊕ p` (the motion taken as uniform
+    /// over the sweep). A laser that turns with the robot while it sweeps stretches or
+    /// compresses the scan in angle by `1 + ω T/π` (`T` the sweep's time, counter-clockwise),
+    /// which a match between two such scans reads as the turn `δ` less `δ²T/(πΔt)`: clockwise
+    /// whichever way the robot turns, a heading drift on a robot that turns fast (`docs/scan-matching.md`).
+    #[must_use]
+    pub fn from_moving_scan(scan: &LaserScan, config: &PointsConfig, sweep: &Pose2) -> Self {
         let max_range = config.max_range.map_or(scan.range_max, |r| r.min(scan.range_max));
         let n = scan.len();
-        let sensor: Vec<Option<Vector2<f64>>> =
-            (0..n).map(|i| scan.point(i).filter(|_| scan.ranges[i] < max_range)).collect();
+        let moving = *sweep != Pose2::IDENTITY && n > 1;
+        let at_middle = |i: usize, p: Vector2<f64>| {
+            if moving {
+                let f = i as f64 / (n - 1) as f64 - 0.5;
+                Pose2::new(f * sweep.x, f * sweep.y, f * sweep.theta).transform_point(&p)
+            } else {
+                p
+            }
+        };
+        let sensor: Vec<Option<Vector2<f64>>> = (0..n)
+            .map(|i| scan.point(i).filter(|_| scan.ranges[i] < max_range).map(|p| at_middle(i, p)))
+            .collect();
         let spacing = median_spacing(&scan.angles);
         let mut out =
             Self { valid_beams: sensor.iter().filter(|p| p.is_some()).count(), ..Self::default() };
@@ -424,6 +447,31 @@ mod tests {
         let inc = 1.2 / (n - 1) as f64;
         let ranges = (0..n).map(|i| distance / (a0 + i as f64 * inc).cos()).collect();
         LaserScan::uniform(0.0, a0, inc, ranges, 0.05, 30.0, Pose2::IDENTITY).expect("valid")
+    }
+
+    #[test]
+    fn a_scan_taken_while_turning_is_moved_back_onto_the_walls() {
+        use crate::test_scans::room_scan_moving;
+        // A robot turning at 90°/s and driving at 0.5 m/s; the sweep takes 1/150 s.
+        let pose = Pose2::new(0.3, -0.2, 0.4);
+        let sweep = Pose2::new(0.5 / 150.0, 0.0, std::f64::consts::FRAC_PI_2 / 150.0);
+        let scan = room_scan_moving(&pose, &sweep, 4.0, 3.0);
+        // Distance of a point (in the frame of `pose`) from the room's walls.
+        let off_walls = |p: &Vector2<f64>| {
+            let w = pose.transform_point(p);
+            (w.x.abs() - 4.0).abs().min((w.y.abs() - 3.0).abs())
+        };
+        let config = PointsConfig::default();
+        let worst = |pts: &ScanPoints| pts.points.iter().map(off_walls).fold(0.0, f64::max);
+        let straight = ScanPoints::from_moving_scan(&scan, &config, &sweep);
+        let skewed = ScanPoints::from_scan(&scan, &config);
+        assert!(straight.len() > 300 && skewed.len() > 300);
+        assert!(worst(&straight) < 1e-9, "{}", worst(&straight));
+        // Without: half the sweep's 0.6° is 2-3 cm at 4-5 m, and half its drive 2 mm.
+        assert!(worst(&skewed) > 0.01, "{}", worst(&skewed));
+        // And no motion is the plain scan.
+        let still = ScanPoints::from_moving_scan(&scan, &config, &Pose2::IDENTITY);
+        assert_eq!(still.points, skewed.points);
     }
 
     #[test]
