@@ -4,6 +4,8 @@
 //! - `scanmatch/match/361`: one point-to-line ICP match of a scan against the previous one
 //!   (its points, normals and k-d tree built beforehand), from the wheel odometry's guess;
 //! - `scanmatch/points/361`: a scan's points and normals (done once per scan);
+//! - `scanmatch/points-deskewed/361`: the same, de-skewed for the sensor's motion over its
+//!   sweep (the `real` preset);
 //! - `scanmatch/frontend/361`: one whole front-end step (points, match, fusion, calibration,
 //!   keyframes), over the log in order.
 
@@ -47,6 +49,17 @@ fn benches() {
         b.iter(|| {
             k = (k + 1) % PAIRS;
             black_box(ScanPoints::from_scan(&scans[k].scan, &pc))
+        });
+    });
+    // The `real` preset's path: de-skewed for a robot at 0.5 m/s and 90°/s over a SICK
+    // LMS's sweep.
+    let t = segslam_scanmatch::SICK_LMS_SWEEP_TIME;
+    let sweep = Pose2::new(0.5 * t, 0.0, std::f64::consts::FRAC_PI_2 * t);
+    let mut k = 0;
+    c.bench_function("scanmatch/points-deskewed/361", |b| {
+        b.iter(|| {
+            k = (k + 1) % PAIRS;
+            black_box(ScanPoints::from_moving_scan(&scans[k].scan, &pc, &sweep))
         });
     });
     let noise = log.config.odometry.noise;

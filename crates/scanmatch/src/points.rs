@@ -126,18 +126,20 @@ impl ScanPoints {
     pub fn from_moving_scan(scan: &LaserScan, config: &PointsConfig, sweep: &Pose2) -> Self {
         let max_range = config.max_range.map_or(scan.range_max, |r| r.min(scan.range_max));
         let n = scan.len();
-        let moving = *sweep != Pose2::IDENTITY && n > 1;
-        let at_middle = |i: usize, p: Vector2<f64>| {
-            if moving {
-                let f = i as f64 / (n - 1) as f64 - 0.5;
-                Pose2::new(f * sweep.x, f * sweep.y, f * sweep.theta).transform_point(&p)
-            } else {
-                p
-            }
+        let valid = |i: usize| scan.point(i).filter(|_| scan.ranges[i] < max_range);
+        // Two loops, not one with a branch per beam: the still scan's stays as fast as before
+        // (`scanmatch/points/361`: 127 µs, 200 µs through the moving one's closure).
+        let sensor: Vec<Option<Vector2<f64>>> = if *sweep == Pose2::IDENTITY || n < 2 {
+            (0..n).map(valid).collect()
+        } else {
+            (0..n)
+                .map(|i| {
+                    let f = i as f64 / (n - 1) as f64 - 0.5;
+                    let at = Pose2::new(f * sweep.x, f * sweep.y, f * sweep.theta);
+                    valid(i).map(|p| at.transform_point(&p))
+                })
+                .collect()
         };
-        let sensor: Vec<Option<Vector2<f64>>> = (0..n)
-            .map(|i| scan.point(i).filter(|_| scan.ranges[i] < max_range).map(|p| at_middle(i, p)))
-            .collect();
         let spacing = median_spacing(&scan.angles);
         let mut out =
             Self { valid_beams: sensor.iter().filter(|p| p.is_some()).count(), ..Self::default() };
