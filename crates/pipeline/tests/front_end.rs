@@ -132,8 +132,9 @@ fn increments_round_trip_and_bad_front_end_configs_are_refused() {
 /// 0.106 m (Kümmerle et al. 2009, `../shared/datasets/README.md`), with its odometry's
 /// stalls caught. One wrong match in a fast turn is worth 0.3-1 m of this mean
 /// (`docs/scan-matching.md`): before the scans were de-skewed, the stalls caught and poor
-/// fits retried it was 0.463 m; without the de-skew alone 0.308, without the retry 0.160. Skips when `SEGSLAM_DATA` is unset; fails when it is set and
-/// mit-csail is missing or broken.
+/// fits retried it was 0.463 m; without the de-skew alone 0.308, without the retry 0.160.
+/// Skips when `SEGSLAM_DATA` is unset; fails when it is set and mit-csail is missing or
+/// broken.
 #[test]
 fn mit_csail_front_end_alone_beats_published_scan_matching() {
     let Some(root) = segslam_io::datasets::data_root() else {

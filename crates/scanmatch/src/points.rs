@@ -121,7 +121,8 @@ impl ScanPoints {
     /// over the sweep). A laser that turns with the robot while it sweeps stretches or
     /// compresses the scan in angle by `1 + ω T/π` (`T` the sweep's time, counter-clockwise),
     /// which a match between two such scans reads as the turn `δ` less `δ²T/(πΔt)`: clockwise
-    /// whichever way the robot turns, a heading drift on a robot that turns fast (`docs/scan-matching.md`).
+    /// whichever way the robot turns, a heading drift on a robot that turns fast
+    /// (`docs/scan-matching.md`).
     #[must_use]
     pub fn from_moving_scan(scan: &LaserScan, config: &PointsConfig, sweep: &Pose2) -> Self {
         let max_range = config.max_range.map_or(scan.range_max, |r| r.min(scan.range_max));
