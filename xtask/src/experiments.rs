@@ -226,6 +226,8 @@ struct RunRow {
     features: usize,
     state_dim: usize,
     wall_s: f64,
+    /// The estimator's own time (s): the run's steps without the front end and extraction.
+    estimator_s: f64,
     realtime_factor: f64,
     step_ms_p50: f64,
     step_ms_p95: f64,
@@ -331,6 +333,7 @@ fn one_run(
         features: s.features,
         state_dim: s.state_dim,
         wall_s: s.wall_s,
+        estimator_s: s.estimator_s,
         realtime_factor: s.realtime_factor,
         step_ms_p50: s.step_ms.p50,
         step_ms_p95: s.step_ms.p95,
@@ -614,13 +617,14 @@ pub(crate) fn run(args: &ExperimentArgs, registry: &Registry) -> Result<()> {
             }
             let mut md = String::from(
                 "| dataset | estimator | scans | features | relations n | trans error m, mean ± std \
-                 | rot error °, mean | dead reckoning m, ° | wall s | real-time factor | step ms \
-                 p50 / p95 / max | healthy |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+                 | rot error °, mean | dead reckoning m, ° | wall s | estimator s | real-time factor \
+                 | step ms p50 / p95 / max | healthy |\n\
+                 |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
             );
             for r in &rows {
                 let _ = writeln!(
                     md,
-                    "| {} | {} | {} | {} | {} | {} ± {} | {} | {}, {} | {:.1} | {:.1} | {:.2} / {:.2} / {:.1} | {} |",
+                    "| {} | {} | {} | {} | {} | {} ± {} | {} | {}, {} | {:.1} | {:.2} | {:.1} | {:.2} / {:.2} / {:.1} | {} |",
                     r.group,
                     r.estimator,
                     r.scans,
@@ -632,6 +636,7 @@ pub(crate) fn run(args: &ExperimentArgs, registry: &Registry) -> Result<()> {
                     opt(r.odometry_relations_trans_mean, 3),
                     opt(r.odometry_relations_rot_mean_deg, 2),
                     r.wall_s,
+                    r.estimator_s,
                     r.realtime_factor,
                     r.step_ms_p50,
                     r.step_ms_p95,

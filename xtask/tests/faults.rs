@@ -215,12 +215,12 @@ fn a_log_cut_short_runs_to_the_cut_unless_strict() {
     assert!(said.contains("reading failed"), "{said}");
 }
 
-/// `steps.csv` without its timing columns (the last four).
+/// `steps.csv` without its timing columns (the last five).
 fn steps_without_timings(path: &Path) -> String {
     std::fs::read_to_string(path)
         .unwrap()
         .lines()
-        .map(|l| l.rsplitn(5, ',').last().unwrap().to_string() + "\n")
+        .map(|l| l.rsplitn(6, ',').last().unwrap().to_string() + "\n")
         .collect()
 }
 
@@ -228,7 +228,15 @@ fn steps_without_timings(path: &Path) -> String {
 fn summary_without_timings(dir: &Path) -> Value {
     let mut s = summary(dir);
     let m = s.as_object_mut().unwrap();
-    let timings = ["wall_s", "slam_s", "realtime_factor", "scans_per_s", "provenance"];
+    let timings = [
+        "wall_s",
+        "slam_s",
+        "front_end_s",
+        "estimator_s",
+        "realtime_factor",
+        "scans_per_s",
+        "provenance",
+    ];
     m.retain(|k, _| !timings.contains(&k.as_str()) && !k.ends_with("_ms"));
     s
 }

@@ -92,8 +92,9 @@ pub struct EkfConfig {
     /// Carlo ANEES of `docs/results.md`), and at 95 % most true pairings of a join that
     /// misses a loop are individually incompatible. 1: off (the paper); 2 in
     /// [`robust`](Self::robust): on the simulated worlds every loop then closes with map
-    /// joining; on the real logs it is off (the `real` preset, chosen on intel and
-    /// mit-csail). Only map joining joins; other estimators ignore it.
+    /// joining; 2 as well in the `real` preset with the front end's increments, 1 in the
+    /// `real-wheels` one (both chosen on intel and mit-csail). Only map joining joins; other
+    /// estimators ignore it.
     pub join_base_inflation: f64,
     /// Model noise of segments, `[σ_y (m), σ_θ (rad)]`, added to every observed segment's
     /// covariance (`R ← R + diag(σ_y², σ_θ²)`): a map segment is a straight line and a real

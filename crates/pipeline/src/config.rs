@@ -161,8 +161,9 @@ impl RunConfig {
         }
     }
 
-    /// For every real dataset (intel, mit-csail, aces, fr079, fr-clinic, Belgioioso with
-    /// synthetic odometry): **one parameter set, chosen on intel and mit-csail only** (the
+    /// For every real dataset (intel, mit-csail, aces, fr079, fr-clinic; Belgioioso, whose
+    /// odometry is synthetic, takes [`real_wheels`](Self::real_wheels)): **one parameter
+    /// set, chosen on intel and mit-csail only** (the
     /// sweep and its numbers are in `docs/results.md`). Against the simulator preset:
     /// - odometry noise per message: 5 % of the distance along the motion, 2 % across,
     ///   5°/m and 10 % of the rotation in heading (real odometry drifts in heading much
@@ -174,10 +175,12 @@ impl RunConfig {
     ///   of real, not quite straight walls);
     /// - the standard EKF (`ekf`: on intel it beats `ekf-shape`, whose perfect constraints
     ///   lock in the wrong relations of a building that is not all right angles) with real
-    ///   walls' model noise `(σ_y, σ_θ) = (0.1 m, 0.04 rad)` on every observed segment, new
+    ///   walls' model noise `(σ_y, σ_θ) = (0.03 m, 0.012 rad)` on every observed segment, new
     ///   features only from segments of at least 1 m that are not compatible with a map
     ///   feature at 99.99 % (the guard only on scans of which something paired:
-    ///   `guard_unpaired_scans = false`).
+    ///   `guard_unpaired_scans = false`), a join's base inflated 2² (see
+    ///   [`real_ekf`](Self::real_ekf));
+    /// - the scan-matching front end's fused increments, the laser's sweep taken out.
     #[must_use]
     pub fn real() -> Self {
         let mut jcbb = JcbbConfig::paper();
@@ -222,18 +225,46 @@ impl RunConfig {
     /// The [`real`](Self::real) preset with the wheels' increments: for the Belgioioso
     /// log, whose odometry is synthetic (drawn from the corrected poses with a known noise)
     /// because the paper's experiment is about that odometry; scan matching would remove
-    /// what the experiment measures.
+    /// what the experiment measures. Its EKF parameters are [`real_wheels_ekf`](Self::real_wheels_ekf),
+    /// chosen with the wheels' increments.
     #[must_use]
     pub fn real_wheels() -> Self {
         let mut config = Self::real();
         config.preset = "real-wheels".into();
         config.odometry.increments = IncrementSource::Wheel;
+        // A valid EkfConfig always serialises; the fallback (the defaults) is unreachable.
+        config.estimator = EstimatorConfig::new("ekf", &Self::real_wheels_ekf())
+            .unwrap_or_else(|_| EstimatorConfig::named("ekf"));
         config
     }
 
-    /// The EKF parameters of the [`real`](Self::real) preset.
+    /// The EKF parameters of the [`real`](Self::real) preset, chosen on intel and mit-csail
+    /// with the front end's increments (`docs/results.md`, "The model noise of walls with the
+    /// front end"): [`real_wheels_ekf`](Self::real_wheels_ekf) with a wall model noise of
+    /// `(0.03 m, 0.012 rad)` and a join's association with the base inflated 2² (map joining
+    /// only). The front end's increments are far more precise than the wheels', and with
+    /// the wheels' `(0.1 m, 0.04 rad)` a new local map's walls hold its heading so loosely
+    /// that `local-maps` drifted 20° over intel (relations error 0.90 m against 0.076 m);
+    /// summed over intel and mit-csail and the eleven estimators of the real experiment, the
+    /// relations error is 1.97 m against 3.67 m (`ekf-shape` alone is better with the larger
+    /// noise on intel: 0.162 against 0.252 m).
     #[must_use]
     pub fn real_ekf() -> EkfConfig {
+        EkfConfig {
+            segment_model_noise: [0.03, 0.012],
+            join_base_inflation: 2.0,
+            ..Self::real_wheels_ekf()
+        }
+    }
+
+    /// The EKF parameters of the [`real_wheels`](Self::real_wheels) preset (and of the
+    /// `real` preset before the front end), chosen on intel and mit-csail with the wheels'
+    /// increments: real walls' model noise `(σ_y, σ_θ) = (0.1 m, 0.04 rad)` on every observed
+    /// segment, new features only from segments of at least 1 m that are not compatible with
+    /// a map feature at 99.99 %, the guard only on scans of which something paired, no
+    /// inflation of a join's base.
+    #[must_use]
+    pub fn real_wheels_ekf() -> EkfConfig {
         EkfConfig {
             segment_model_noise: [0.1, 0.04],
             min_new_segment_length: 1.0,

@@ -90,8 +90,13 @@ pub struct StepRecord {
     /// joining, not missed.
     #[serde(default)]
     pub recovered: usize,
-    /// Time of the prediction (ms).
+    /// Time of the prediction (ms), the front end's [`front_end_ms`](Self::front_end_ms)
+    /// included.
     pub predict_ms: f64,
+    /// Time of the scan-matching front end (ms; 0 without one): part of `predict_ms`, the
+    /// same for every estimator on the same log.
+    #[serde(default)]
+    pub front_end_ms: f64,
     /// Time of the extraction (ms).
     pub extract_ms: f64,
     /// Time of association, correction, geometric update, new features and constraints
@@ -546,6 +551,7 @@ impl Slam {
                 why: "could not be built",
             });
         };
+        let t_front_end = Instant::now();
         let (increment, front_end) = match &mut self.front_end {
             // Ready-made observations (rb-logs) have no scan to match.
             Some(fe) if scan.observations.is_none() => {
@@ -568,6 +574,7 @@ impl Slam {
             }
             _ => (step.increment, None),
         };
+        let front_end_ms = if front_end.is_some() { ms(t_front_end) } else { 0.0 };
         if let Some(inc) = &increment {
             estimator.predict(&inc.mean, &inc.cov)?;
             self.travel.0 += inc.distance;
@@ -646,6 +653,7 @@ impl Slam {
             fused: report.as_ref().map_or(0, |r| r.fused.len()),
             recovered,
             predict_ms,
+            front_end_ms,
             extract_ms,
             update_ms,
             step_ms: ms(start),

@@ -150,6 +150,14 @@ pub struct RunSummary {
     pub wall_s: f64,
     /// Sum of the step times (s): the SLAM itself.
     pub slam_s: f64,
+    /// Sum of the scan-matching front end's times (s; 0 without one), part of `slam_s`.
+    #[serde(default)]
+    pub front_end_s: f64,
+    /// Sum of the estimator's own times (s): `slam_s` without the front end and the segment
+    /// extraction, which every estimator on the same log shares; the paper's Table 1
+    /// processing time.
+    #[serde(default)]
+    pub estimator_s: f64,
     /// Time covered by the processed scans (s).
     pub log_duration_s: f64,
     /// `log_duration_s / wall_s` (above 1: faster than real time).
@@ -323,6 +331,12 @@ impl RunSummary {
             added: records.iter().map(|r| r.added).sum(),
             wall_s: result.wall_s,
             slam_s: records.iter().map(|r| r.step_ms).sum::<f64>() / 1e3,
+            front_end_s: records.iter().map(|r| r.front_end_ms).sum::<f64>() / 1e3,
+            estimator_s: records
+                .iter()
+                .map(|r| (r.step_ms - r.front_end_ms - r.extract_ms).max(0.0))
+                .sum::<f64>()
+                / 1e3,
             log_duration_s,
             realtime_factor: log_duration_s / wall,
             scans_per_s: records.len() as f64 / wall,

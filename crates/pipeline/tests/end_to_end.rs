@@ -28,6 +28,7 @@ fn without_timings(result: &RunResult) -> RunResult {
     r.wall_s = 0.0;
     for s in &mut r.records {
         s.predict_ms = 0.0;
+        s.front_end_ms = 0.0;
         s.extract_ms = 0.0;
         s.update_ms = 0.0;
         s.step_ms = 0.0;

@@ -229,7 +229,7 @@ fn steps_csv(records: &[StepRecord]) -> String {
     let mut s = String::from(
         "index,timestamp,updated,observations,paired,added,features,state_dim,x,y,theta,\
          var_x,var_y,var_theta,odom_x,odom_y,odom_theta,ref_x,ref_y,ref_theta,nees,nis,nis_dof,\
-         labelled,mismatched,missed,predict_ms,extract_ms,update_ms,step_ms\n",
+         labelled,mismatched,missed,predict_ms,extract_ms,update_ms,step_ms,front_end_ms\n",
     );
     let pose = |p: Option<Pose2>| match p {
         Some(p) => format!("{},{},{}", p.x, p.y, p.theta),
@@ -258,7 +258,10 @@ fn steps_csv(records: &[StepRecord]) -> String {
             format!("{:.4}", r.nis),
             r.nis_dof.to_string(),
             format!("{},{},{}", r.labelled, r.mismatched, r.missed),
-            format!("{:.4},{:.4},{:.4},{:.4}", r.predict_ms, r.extract_ms, r.update_ms, r.step_ms),
+            format!(
+                "{:.4},{:.4},{:.4},{:.4},{:.4}",
+                r.predict_ms, r.extract_ms, r.update_ms, r.step_ms, r.front_end_ms
+            ),
         ];
         s += &fields.join(",");
         s.push('\n');
