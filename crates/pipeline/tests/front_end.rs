@@ -106,6 +106,11 @@ fn dead_reckoning_on_fused_increments_beats_the_wheels() {
         assert!(result.stopped.is_none());
         assert_eq!(result.front_end.is_some(), increments != IncrementSource::Wheel);
         let summary = RunSummary::new(&result, None).expect("a summary");
+        // The front end's time is counted apart from the estimator's, inside the steps'.
+        let with_front_end = increments != IncrementSource::Wheel;
+        assert_eq!(summary.front_end_s > 0.0, with_front_end, "{}", summary.front_end_s);
+        assert!(summary.front_end_s + summary.estimator_s <= summary.slam_s + 1e-9);
+        assert!(summary.estimator_s > 0.0);
         ate.push(summary.ate_rmse.expect("ground truth"));
     }
     println!("ATE wheels {:.3} m, fused {:.3} m", ate[0], ate[1]);
