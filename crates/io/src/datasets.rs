@@ -170,6 +170,20 @@ pub fn data_root() -> Option<PathBuf> {
     std::env::var_os(DATA_ENV).filter(|v| !v.is_empty()).map(PathBuf::from)
 }
 
+/// The dataset `name` under [`data_root`], for the tests and tools that need real data:
+/// `Ok(None)` after printing why when `SEGSLAM_DATA` is unset (they skip), the dataset, or
+/// the error of [`Dataset::open`] when it is set (missing or broken data fails them).
+///
+/// # Errors
+/// As [`Dataset::open`].
+pub fn open_if_configured(name: &str) -> Result<Option<Dataset>, IoError> {
+    let Some(root) = data_root() else {
+        println!("skipped: {DATA_ENV} is unset (the folder holding the dataset folders)");
+        return Ok(None);
+    };
+    Dataset::open(root, name).map(Some)
+}
+
 /// A dataset read into memory.
 #[derive(Debug, Clone)]
 pub struct Dataset {

@@ -312,11 +312,9 @@ fn a_recorded_mcap_run_is_a_source_again() {
 /// unset; fails when it is set and intel is missing or broken.
 #[test]
 fn the_first_500_scans_of_intel() {
-    let Some(root) = segslam_io::datasets::data_root() else {
-        println!("skipped: SEGSLAM_DATA is unset (the folder holding the dataset folders)");
+    let Some(d) = segslam_io::datasets::open_if_configured("intel").expect("intel") else {
         return;
     };
-    let d = segslam_io::datasets::Dataset::open(&root, "intel").expect("intel under SEGSLAM_DATA");
     let relations = d.relations.clone().expect("intel has relations");
     for name in ["ekf", "ekf-shape"] {
         let mut config = RunConfig::real();

@@ -142,11 +142,9 @@ fn increments_round_trip_and_bad_front_end_configs_are_refused() {
 /// broken.
 #[test]
 fn mit_csail_front_end_alone_beats_published_scan_matching() {
-    let Some(root) = segslam_io::datasets::data_root() else {
-        println!("skipped: SEGSLAM_DATA is unset (the folder holding the dataset folders)");
+    let Some(d) = segslam_io::datasets::open_if_configured("mit-csail").expect("mit-csail") else {
         return;
     };
-    let d = segslam_io::datasets::Dataset::open(&root, "mit-csail").expect("mit-csail");
     let relations = d.relations.clone().expect("mit-csail has relations");
     let mut config = RunConfig::real();
     config.estimator = config.estimator.with_kind("odometry").expect("registered");

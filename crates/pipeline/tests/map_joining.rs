@@ -10,11 +10,9 @@ use segslam_pipeline::{RunConfig, RunOptions, RunSummary, Slam, Source};
 /// `SEGSLAM_DATA` is unset; fails when it is set and intel is missing or broken.
 #[test]
 fn intel_local_maps_with_the_front_end_beat_ekf_shape() {
-    let Some(root) = segslam_io::datasets::data_root() else {
-        println!("skipped: SEGSLAM_DATA is unset (the folder holding the dataset folders)");
+    let Some(d) = segslam_io::datasets::open_if_configured("intel").expect("intel") else {
         return;
     };
-    let d = segslam_io::datasets::Dataset::open(&root, "intel").expect("intel under SEGSLAM_DATA");
     let relations = d.relations.clone().expect("intel has relations");
     let mut error = Vec::new();
     for name in ["local-maps", "ekf-shape"] {
