@@ -225,8 +225,8 @@ impl RunConfig {
     /// The [`real`](Self::real) preset with the wheels' increments: for the Belgioioso
     /// log, whose odometry is synthetic (drawn from the corrected poses with a known noise)
     /// because the paper's experiment is about that odometry; scan matching would remove
-    /// what the experiment measures. Its EKF parameters are [`real_wheels_ekf`](Self::real_wheels_ekf),
-    /// chosen with the wheels' increments.
+    /// what the experiment measures. Its EKF parameters are
+    /// [`real_wheels_ekf`](Self::real_wheels_ekf), chosen with the wheels' increments.
     #[must_use]
     pub fn real_wheels() -> Self {
         let mut config = Self::real();
@@ -239,8 +239,8 @@ impl RunConfig {
     }
 
     /// The EKF parameters of the [`real`](Self::real) preset, chosen on intel and mit-csail
-    /// with the front end's increments (`docs/results.md`, "The model noise of walls with the
-    /// front end"): [`real_wheels_ekf`](Self::real_wheels_ekf) with a wall model noise of
+    /// with the front end's increments (`docs/results.md`, "The wall model noise with the front
+    /// end"): [`real_wheels_ekf`](Self::real_wheels_ekf) with a wall model noise of
     /// `(0.03 m, 0.012 rad)` and a join's association with the base inflated 2² (map joining
     /// only). The front end's increments are far more precise than the wheels', and with
     /// the wheels' `(0.1 m, 0.04 rad)` a new local map's walls hold its heading so loosely
