@@ -272,7 +272,9 @@ impl Tree {
         Ok(self.cache.get_or_init(|| c))
     }
 
-    /// The compositions of every frame to the robot, with their covariances (`O(m²)`).
+    /// The compositions of every frame to the robot, with their covariances (`O(m²)`; `O(m)`
+    /// for the optimistic tree, whose links are uncorrelated but for the last frame's with
+    /// the robot).
     fn compute_chain(&self) -> Result<Chain, EstimatorError> {
         let m = self.frames.len();
         let mut offsets = Vec::with_capacity(m + 1);
@@ -299,7 +301,10 @@ impl Tree {
         for a in (0..m).rev() {
             // x_FaR = link_a ⊕ x_F(a+1)R: d = T_a d_a + d_(a+1).
             let mut x = Matrix3::zeros();
-            for (j, t) in transfer.iter().enumerate().skip(a + 1) {
+            // The optimistic tree's covariance is block-diagonal by frame, the robot in the
+            // last frame's block (`drop_cross_frame_blocks`): only that pair is correlated.
+            let first_correlated = if self.optimistic { m.max(a + 1) } else { a + 1 };
+            for (j, t) in transfer.iter().enumerate().skip(first_correlated) {
                 x += block(a, j) * t.transpose();
             }
             let t = transfer[a];
@@ -624,6 +629,17 @@ mod tests {
                     }
                 }
             }
+            // The chain's world-robot covariance (its O(m) path) is the dense
+            // `Σ_ij T_i P_ij T_jᵀ` over every link.
+            let c = tree.chain().expect("chain").clone();
+            let mut dense = Matrix3::zeros();
+            for (i, ti) in c.transfer.iter().enumerate() {
+                for (j, tj) in c.transfer.iter().enumerate() {
+                    dense +=
+                        ti * tree.filter.block(c.offsets[i], 3, c.offsets[j], 3) * tj.transpose();
+                }
+            }
+            assert!((c.sigma[0] - dense).amax() < 1e-12 * (1.0 + dense.amax()), "{dense}");
             truth = truth.compose(u);
             tree.predict(u, &q).expect("predict");
         }
