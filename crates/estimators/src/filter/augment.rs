@@ -267,13 +267,25 @@ impl SpMapFilter {
     /// element): each element becomes `x̂_B'E = ⊖x̂_BR ⊕ x̂_BE` with
     /// `p'_E = p_E + A_E p_R`, `A_E = −B_E J_{x̂_B'E}` (perturbations), or
     /// `e'_E = D_E e_E + A_E e_R` with `(A_E, D_E)` the Jacobians of `⊖x_R ⊕ x_E` (additive);
-    /// the robot becomes the origin with zero covariance. `P' = T P Tᵀ`, done as a row pass
-    /// and a column pass (`O(N²)`). Counted in [`base_changes`](Self::base_changes).
+    /// the robot becomes the origin with zero covariance. `P' = T P Tᵀ` in `O(N²)`: with
+    /// perturbations one pass over the lower triangle (below), additive errors a row pass
+    /// and a column pass over the whole matrix. Counted in
+    /// [`base_changes`](Self::base_changes).
+    ///
+    /// With perturbations (`D = I`) every entry below the diagonal is
+    /// `P'_ij = P_ij + a_i·g_j + r_i·a_j`, `a_i` row `i` of its element's `A` (zero for the
+    /// robot), `r_i = P_{i,R}` and `g_j = r_j + P_RR a_j`: one read and one write of each
+    /// entry, column by column, the upper triangle left stale (`robocentric` makes this
+    /// change at every prediction; the two passes over the full matrix, with the mirror and
+    /// the average of both triangles, took 6.4x as long: `docs/performance.md`).
     ///
     /// # Errors
     /// [`EstimatorError::Diverged`] for a non-finite result.
     pub fn change_base_to_robot(&mut self) -> Result<(), EstimatorError> {
         self.standard_linearization_only("a change of base")?;
+        if self.config.state_form == StateForm::Perturbation {
+            return self.change_perturbation_base_to_robot();
+        }
         self.sync_upper();
         self.touch();
         let n = self.dim();
@@ -342,5 +354,132 @@ impl SpMapFilter {
         self.robot = Pose2::IDENTITY;
         self.base_changes += 1;
         self.check_finite("change of base", 0..n)
+    }
+
+    /// [`change_base_to_robot`](Self::change_base_to_robot) with perturbations: the one
+    /// pass over the lower triangle.
+    fn change_perturbation_base_to_robot(&mut self) -> Result<(), EstimatorError> {
+        self.touch();
+        let n = self.dim();
+        let robot = self.robot;
+        let mut a = vec![Vector3::zeros(); n];
+        for el in &mut self.elements {
+            let bc = change_of_base(&robot, &el.estimate, el.kind);
+            el.estimate = bc.new_from_element;
+            for (r, row) in a[el.offset..el.offset + el.kind.dof()].iter_mut().enumerate() {
+                *row = bc.wrt_base.row(r).transpose();
+            }
+        }
+        // r_i = P[i, 0..3], from the lower triangle (the robot columns).
+        let prr = self.block(0, 3, 0, 3);
+        let mut r = vec![Vector3::zeros(); n];
+        for (i, ri) in r.iter_mut().enumerate().skip(3) {
+            *ri = Vector3::new(self.p[(i, 0)], self.p[(i, 1)], self.p[(i, 2)]);
+        }
+        let mut finite = self.elements.iter().all(|e| e.estimate.is_finite());
+        for j in 3..n {
+            let (aj, gj) = (a[j], r[j] + prr * a[j]);
+            let col = &mut self.p.col_as_slice_mut(j)[j..n];
+            for ((v, ai), ri) in col.iter_mut().zip(&a[j..n]).zip(&r[j..n]) {
+                *v += ai.dot(&gj) + ri.dot(&aj);
+            }
+            finite &= col.iter().all(|v| v.is_finite());
+        }
+        for k in 0..3 {
+            self.p.col_as_slice_mut(k)[k..n].fill(0.0);
+        }
+        self.upper_stale = true;
+        self.robot = Pose2::IDENTITY;
+        self.base_changes += 1;
+        if finite { Ok(()) } else { Err(EstimatorError::Diverged { step: "change of base" }) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::EkfConfig;
+    use crate::filter::BasePolicy;
+    use nalgebra::{DMatrix, Matrix2, Matrix3, Vector2};
+    use segslam_geometry::{Gaussian, Segment};
+
+    /// A filter with correlated segments, points and oriented points (2 and 3 dof), the
+    /// robot moved after mapping them, in `form`.
+    fn mapped(form: StateForm) -> SpMapFilter {
+        let start =
+            Gaussian::new(Pose2::new(0.4, -0.3, 0.2), Matrix3::identity() * 1e-3).expect("valid");
+        let config = EkfConfig { state_form: form, ..EkfConfig::paper() };
+        let mut f = SpMapFilter::new(&start, &config, BasePolicy::World).expect("filter");
+        let q = Matrix3::from_diagonal(&Vector3::new(2e-3, 1e-3, 4e-4));
+        for k in 0..4 {
+            let s = k as f64;
+            f.predict(&Pose2::new(0.7, 0.1 * s, 0.3 - 0.1 * s), &q).expect("predict");
+            let seg = Segment::new(Pose2::new(2.0 + s, 1.0 - s, 0.4 * s), -1.0, 1.5).expect("seg");
+            let cov2 = Matrix2::new(4e-4, 1e-5, 1e-5, 2e-4);
+            f.augment(&Observation::segment(&seg, &cov2).expect("obs")).expect("segment");
+            let p = Vector2::new(1.0 - s, 2.0 + 0.5 * s);
+            f.augment(&Observation::point(&p, &cov2).expect("obs")).expect("point");
+            let o = Pose2::new(-1.0, 0.5 * s, 1.0 + s);
+            let cov3 = Matrix3::from_diagonal(&Vector3::new(3e-4, 2e-4, 1e-4));
+            f.augment(&Observation::oriented_point(&o, &cov3).expect("obs")).expect("corner");
+        }
+        f.predict(&Pose2::new(0.5, -0.2, 0.6), &q).expect("predict");
+        f
+    }
+
+    /// The one-pass change of base (perturbations) against the dense `T P Tᵀ`, `T` built
+    /// from each element's change-of-base Jacobian; the additive form's two passes against
+    /// the same for their `(A, D)`.
+    #[test]
+    fn the_change_of_base_to_the_robot_is_the_dense_t_p_tt() {
+        for form in [StateForm::Perturbation, StateForm::Additive] {
+            let mut f = mapped(form);
+            let n = f.dim();
+            let p = DMatrix::from_fn(n, n, |i, j| f.get(i, j));
+            let mut t = DMatrix::<f64>::zeros(n, n);
+            let mut want_estimates = Vec::new();
+            for el in f.elements() {
+                let (o, d) = (el.offset, el.kind.dof());
+                let (ax, dx) = if form == StateForm::Additive {
+                    let (ax, dx) = super::super::state_form::additive_base_change(
+                        &f.robot_estimate(),
+                        &el.estimate,
+                        el.kind,
+                    );
+                    (ax, dx)
+                } else {
+                    let bc = change_of_base(&f.robot_estimate(), &el.estimate, el.kind);
+                    (bc.wrt_base, Matrix3::identity())
+                };
+                want_estimates.push(f.robot_estimate().between(&el.estimate));
+                for r in 0..d {
+                    for c in 0..3 {
+                        t[(o + r, c)] = ax[(r, c)];
+                    }
+                    for c in 0..d {
+                        t[(o + r, o + c)] = dx[(r, c)];
+                    }
+                }
+            }
+            let want = &t * &p * t.transpose();
+            f.change_base_to_robot().expect("changes");
+            assert_eq!(f.robot_estimate(), Pose2::IDENTITY);
+            let scale = want.amax();
+            for i in 0..n {
+                for j in 0..n {
+                    let got = f.get(i, j);
+                    assert!(
+                        (got - want[(i, j)]).abs() <= 1e-13 * scale,
+                        "{form:?} ({i}, {j}): {got} vs {}",
+                        want[(i, j)]
+                    );
+                }
+            }
+            assert_eq!(f.covariance(), f.covariance().transpose(), "{form:?}");
+            for (el, want) in f.elements().iter().zip(&want_estimates) {
+                let d = (el.estimate.to_vector() - want.to_vector()).amax();
+                assert!(d < 1e-12, "{form:?}: {:?} vs {want:?}", el.estimate);
+            }
+        }
     }
 }
