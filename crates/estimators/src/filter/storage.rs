@@ -95,6 +95,13 @@ impl SpMapFilter {
         }
     }
 
+    /// Column `j` of the covariance from the diagonal down, `P[j.., j]`: the lower
+    /// triangle's part of the column, always valid, contiguous (`[k]` is `P[j + k, j]`).
+    #[must_use]
+    pub(crate) fn lower_column(&self, j: usize) -> &[f64] {
+        &self.p.col_as_slice(j)[j..]
+    }
+
     /// The 3x3 block `P[a.., b..]` (padded with zeros outside `da x db`).
     #[must_use]
     pub fn block(&self, a: usize, da: usize, b: usize, db: usize) -> Matrix3<f64> {

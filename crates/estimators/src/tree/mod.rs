@@ -295,18 +295,30 @@ impl Tree {
         let transfer: Vec<Matrix3<f64>> = (0..=m)
             .map(|i| if i == m { Matrix3::identity() } else { poses[i + 1].j_transfer() })
             .collect();
-        let block = |i: usize, j: usize| self.filter.block(offsets[i], 3, offsets[j], 3);
+        let f = &self.filter;
+        let block = |i: usize, j: usize| f.block(offsets[i], 3, offsets[j], 3);
         let mut sigma = vec![Matrix3::zeros(); m + 1];
         sigma[m] = block(m, m);
         for a in (0..m).rev() {
-            // x_FaR = link_a ⊕ x_F(a+1)R: d = T_a d_a + d_(a+1).
-            let mut x = Matrix3::zeros();
+            // x_FaR = link_a ⊕ x_F(a+1)R: d = T_a d_a + d_(a+1), and
+            // x = Σ_(j>a) P[l_a, l_j] T_jᵀ = (Σ_(j>a) T_j P[l_j, l_a])ᵀ.
             // The optimistic tree's covariance is block-diagonal by frame, the robot in the
             // last frame's block (`drop_cross_frame_blocks`): only that pair is correlated.
             let first_correlated = if self.optimistic { m.max(a + 1) } else { a + 1 };
-            for (j, t) in transfer.iter().enumerate().skip(first_correlated) {
-                x += block(a, j) * t.transpose();
+            // The robot (offset 0, link m) is below every frame: P[l_a, R] is in the lower
+            // triangle's first three columns; a later frame's rows are below l_a, so
+            // P[l_j, l_a] is read down l_a's columns, three contiguous values a block.
+            let mut y = Matrix3::zeros();
+            if first_correlated < m {
+                let o = offsets[a];
+                let cols = [f.lower_column(o), f.lower_column(o + 1), f.lower_column(o + 2)];
+                for (j, t) in transfer.iter().enumerate().take(m).skip(first_correlated) {
+                    let r0 = offsets[j] - o;
+                    let b = Matrix3::from_fn(|r, c| cols[c][r0 + r - c]);
+                    y += t * b;
+                }
             }
+            let x = y.transpose() + block(a, m);
             let t = transfer[a];
             sigma[a] = symmetrize3(
                 &(sigma[a + 1]
@@ -645,6 +657,54 @@ mod tests {
         }
         assert!(tree.num_frames() >= 5, "{}", tree.num_frames());
         assert!(tree.covariance_health().healthy);
+    }
+
+    /// The full tree's chain: every composition's covariance `Σ_a` is the dense
+    /// `Σ_(i,j≥a) T_i P_ij T_jᵀ`, after every step of a run out and back whose frames become
+    /// correlated through walls seen again from later frames.
+    #[test]
+    fn the_full_chain_covariances_are_the_dense_sums() {
+        let start = Gaussian::new(Pose2::IDENTITY, Matrix3::identity() * 1e-4).expect("valid");
+        let mut tree = Tree::new(TreeConfig::paper(), &start).expect("tree");
+        let r = nalgebra::Matrix2::new(1e-4, 0.0, 0.0, 4e-5);
+        let walls: Vec<Pose2> =
+            (0..6).map(|k| Pose2::new(1.5 * k as f64, 2.0 - 4.0 * (k % 2) as f64, 0.05)).collect();
+        let q = Matrix3::from_diagonal(&[1e-3, 5e-4, 2e-4].into());
+        let mut truth = Pose2::IDENTITY;
+        let mut correlated = 0usize;
+        for k in 0..12 {
+            let u = if k < 6 { Pose2::new(1.5, 0.0, 0.1) } else { Pose2::new(-1.5, 0.0, -0.1) };
+            let seen: Vec<Observation> = walls
+                .iter()
+                .enumerate()
+                .filter(|(_, w)| (w.x - truth.x).abs() < 3.5)
+                .map(|(k, w)| {
+                    let seg = Segment::new(truth.between(w), -1.0, 1.0).expect("segment");
+                    Observation::segment(&seg, &r).expect("valid").with_id(k as u64)
+                })
+                .collect();
+            tree.update(&seen, &KnownCorrespondences).expect("update");
+            let c = tree.chain().expect("chain").clone();
+            let m = c.offsets.len() - 1;
+            for a in 0..=m {
+                let mut dense = Matrix3::zeros();
+                for i in a..=m {
+                    for j in a..=m {
+                        let p = tree.filter.block(c.offsets[i], 3, c.offsets[j], 3);
+                        if i != j && i < m && j < m && p.amax() > 0.0 {
+                            correlated += 1;
+                        }
+                        dense += c.transfer[i] * p * c.transfer[j].transpose();
+                    }
+                }
+                let d = (c.sigma[a] - dense).amax();
+                assert!(d < 1e-12 * (1.0 + dense.amax()), "step {k}, link {a}: {}", c.sigma[a]);
+            }
+            truth = truth.compose(&u);
+            tree.predict(&u, &q).expect("predict");
+        }
+        assert!(tree.num_frames() >= 4, "{}", tree.num_frames());
+        assert!(correlated > 0, "no two frames were correlated: the test checks nothing");
     }
 
     /// The tree's Jacobian blocks over the chain are those of
