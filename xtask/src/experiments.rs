@@ -733,6 +733,30 @@ mod tests {
         assert_eq!(config, expected);
     }
 
+    /// Each on-the-line fixture is its base configuration (the preset, the known ids, the
+    /// wide gates) but for `segment_jacobians_on_line`.
+    #[test]
+    fn the_on_line_fixtures_are_their_bases_but_for_the_segment_jacobians() {
+        use segslam_estimators::{EkfConfig, EstimatorConfig};
+        use segslam_pipeline::RunConfig;
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/configs");
+        let read = |name: &str| {
+            let text = std::fs::read_to_string(dir.join(name)).expect("the fixture is committed");
+            RunConfig::from_toml(&text).expect("valid")
+        };
+        let on_line = EkfConfig { segment_jacobians_on_line: true, ..EkfConfig::robust() };
+        let on_line = EstimatorConfig::new("ekf", &on_line).expect("serialises");
+        for (fixture, base) in [
+            ("simulator-on-line.toml", RunConfig::simulator()),
+            ("simulator-known-on-line.toml", read("simulator-known.toml")),
+            ("simulator-wide-gates-on-line.toml", read("simulator-wide-gates.toml")),
+        ] {
+            let mut expected = base;
+            expected.estimator = on_line.clone();
+            assert_eq!(read(fixture), expected, "{fixture}");
+        }
+    }
+
     /// A loop closed by the join of the last local map, in `finish()`, is credited: the
     /// hook records that join's fusions at the last step.
     #[test]

@@ -110,6 +110,19 @@ pub struct EkfConfig {
     /// the world as the base ([`BasePolicy::World`](crate::BasePolicy::World)) and no
     /// [`reset`](Self::reset).
     pub linearization: crate::Linearization,
+    /// With the standard linearisation, the Jacobians of the implicit constraint between an
+    /// observed and a mapped segment taken with the observation moved onto the map line
+    /// (`h = 0`, at its along-line offset), the innovation still from the observation as it
+    /// is. The constraint `h = (y_EF, θ_EF)` annihilates the directions a segment cannot
+    /// observe (along itself, and the world's translation and rotation) only at `h = 0`: at
+    /// the observation, every innovation leaks a little information into them, and over
+    /// thousands of scans of the same walls the filter becomes sure of the robot's position
+    /// along a corridor that no wall observes (`docs/results.md`, "The segment constraint
+    /// linearised on the map line"). `false` (the paper's EKF, and every preset until it
+    /// is re-measured with it): at the observation. First-estimates Jacobians always take
+    /// the anchored line ([`Linearization::FirstEstimates`](crate::Linearization)); the
+    /// OC-EKF projects instead and ignores this.
+    pub segment_jacobians_on_line: bool,
 }
 
 impl EkfConfig {
@@ -133,6 +146,7 @@ impl EkfConfig {
             join_base_inflation: 1.0,
             segment_model_noise: [0.0, 0.0],
             linearization: crate::Linearization::Standard,
+            segment_jacobians_on_line: false,
         }
     }
 

@@ -474,6 +474,22 @@ impl SpMapFilter {
                 l.wrt_feature = at.wrt_feature;
             }
         }
+        if self.config.linearization == Linearization::Standard
+            && self.config.segment_jacobians_on_line
+        {
+            let at_obs = self.first_estimates_observation(obs, el, &robot_at, &feature_at);
+            let at = linearize_pairing(
+                self.config.measurement,
+                &robot_at,
+                &at_obs,
+                &feature_at,
+                el.kind,
+            )?;
+            if at.dim == l.dim {
+                l.wrt_robot = at.wrt_robot;
+                l.wrt_feature = at.wrt_feature;
+            }
+        }
         if form == StateForm::Additive {
             let r = state_form::additive_from_perturbation(FeatureKind::Robot, &robot_at);
             let f = state_form::additive_from_perturbation(el.kind, &feature_at);
@@ -508,22 +524,13 @@ impl SpMapFilter {
         robot_at: &Pose2,
         feature_at: &Pose2,
     ) -> Observation {
-        if !(self.config.measurement == MeasurementForm::Implicit
-            && obs.kind == FeatureKind::Segment
-            && el.kind == FeatureKind::Segment)
-        {
-            return *obs;
-        }
-        let ef = self.robot.compose(&obs.robot_from_feature).between(&el.estimate);
-        // A flipped observation (directions more than π/2 apart) pairs with its frame
-        // turned by π: its along-line offset changes sign.
-        let x_ef = if segslam_geometry::wrap_angle(ef.theta).abs() > std::f64::consts::FRAC_PI_2 {
-            -ef.x
-        } else {
-            ef.x
-        };
-        let on_line = feature_at.compose(&Pose2::new(-x_ef, 0.0, 0.0));
-        Observation { robot_from_feature: robot_at.between(&on_line), ..*obs }
+        observation_on_line(
+            self.config.measurement,
+            obs,
+            el.kind,
+            (&self.robot, &el.estimate),
+            (robot_at, feature_at),
+        )
     }
 
     /// Element `e`'s rows of the nullspace the filter carries (at its anchor), when it keeps
@@ -626,4 +633,37 @@ impl SpMapFilter {
         let prr = Matrix3::from_fn(|i, j| self.get(i, j));
         self.to_perturbation(FeatureKind::Robot, &self.robot, &prr)
     }
+}
+
+/// The observation a segment pairing is linearised with when its Jacobians must annihilate
+/// what a segment cannot observe: for the implicit constraint between an observed and a
+/// mapped segment, the observed frame taken on the map line `x_at_F ⊕ (−x_EF, 0, 0)` at the
+/// along-line offset `x_EF` it has now (seen from `robot_at`), so that `h = 0` there; any
+/// other pairing is returned as it is. `now` is the robot (the frame the observation is in)
+/// and the feature at their current estimates, `at` where the Jacobians are taken (the same
+/// for [`EkfConfig::segment_jacobians_on_line`](crate::EkfConfig::segment_jacobians_on_line),
+/// the anchors for first-estimates Jacobians).
+pub(crate) fn observation_on_line(
+    measurement: MeasurementForm,
+    obs: &Observation,
+    kind: FeatureKind,
+    now: (&Pose2, &Pose2),
+    at: (&Pose2, &Pose2),
+) -> Observation {
+    if !(measurement == MeasurementForm::Implicit
+        && obs.kind == FeatureKind::Segment
+        && kind == FeatureKind::Segment)
+    {
+        return *obs;
+    }
+    let ef = now.0.compose(&obs.robot_from_feature).between(now.1);
+    // A flipped observation (directions more than π/2 apart) pairs with its frame turned by
+    // π: its along-line offset changes sign.
+    let x_ef = if segslam_geometry::wrap_angle(ef.theta).abs() > std::f64::consts::FRAC_PI_2 {
+        -ef.x
+    } else {
+        ef.x
+    };
+    let on_line = at.1.compose(&Pose2::new(-x_ef, 0.0, 0.0));
+    Observation { robot_from_feature: at.0.between(&on_line), ..*obs }
 }

@@ -288,4 +288,47 @@ mod tests {
         let (qr, qf) = project_out(&pr, &pf, 2, &nr, &nf);
         assert!((qr - pr).norm() < 1e-12 && (qf - pf).norm() < 1e-12);
     }
+
+    /// With `segment_jacobians_on_line` the standard filter's segment pairing annihilates
+    /// the world motions at the current estimates for an observation off the map line (a
+    /// non-zero innovation), with the same innovation; without it, it does not.
+    #[test]
+    fn segment_jacobians_on_the_line_annihilate_the_nullspace_at_any_innovation() {
+        use crate::filter::{BasePolicy, SpMapFilter};
+        use crate::{EkfConfig, Linearization};
+        use nalgebra::{Matrix2, Matrix3};
+        use segslam_geometry::{Gaussian, Segment};
+        let start =
+            Gaussian::new(Pose2::new(0.5, -0.2, 0.3), Matrix3::identity() * 1e-3).expect("valid");
+        let mut lin = Vec::new();
+        for on_line in [false, true] {
+            let config = EkfConfig {
+                segment_jacobians_on_line: on_line,
+                ..EkfConfig::paper().with_linearization(Linearization::Standard)
+            };
+            let mut f = SpMapFilter::new(&start, &config, BasePolicy::World).expect("filter");
+            let wall = Segment::new(Pose2::new(2.0, 1.0, 0.4), -1.5, 1.5).expect("segment");
+            let cov = Matrix2::new(1e-4, 0.0, 0.0, 4e-5);
+            f.augment(&Observation::segment(&wall, &cov).expect("obs")).expect("maps");
+            f.predict(&Pose2::new(0.6, 0.1, -0.2), &(Matrix3::identity() * 1e-3)).expect("moves");
+            let e = f.elements().iter().position(|e| e.is_feature()).expect("the wall");
+            let el = f.elements()[e];
+            // The wall seen from the moved robot, 0.6 m along it, 4 cm and 0.05 rad off.
+            let seen =
+                f.robot_estimate().between(&el.estimate).compose(&Pose2::new(0.6, 0.04, 0.05));
+            let obs = Observation::segment(&Segment::new(seen, -1.0, 1.0).expect("seg"), &cov)
+                .expect("obs");
+            let l = f.linearize(&obs, e).expect("pairs");
+            let form = StateForm::Perturbation;
+            let hn = l.wrt_robot * nullspace(form, FeatureKind::Robot, &f.robot_estimate())
+                + l.wrt_feature * nullspace(form, FeatureKind::Segment, &el.estimate);
+            let leak = (0..l.dim).flat_map(|r| (0..3).map(move |c| (r, c)));
+            let leak = leak.map(|(r, c)| hn[(r, c)].abs()).fold(0.0, f64::max);
+            lin.push((l.h, leak));
+        }
+        let ((h_obs, leak_obs), (h_line, leak_line)) = (lin[0], lin[1]);
+        assert!(leak_obs > 1e-3, "at the observation the slide leaks in: {leak_obs}");
+        assert!(leak_line < 1e-12, "on the line nothing leaks in: {leak_line}");
+        assert!((h_obs - h_line).amax() < 1e-15 && h_obs.amax() > 0.01, "{h_obs} vs {h_line}");
+    }
 }
