@@ -460,23 +460,14 @@ impl SpMapFilter {
             Linearization::FirstEstimates => (self.robot_anchor, self.anchor(el)),
             _ => (self.robot, el.estimate),
         };
-        if self.config.linearization == Linearization::FirstEstimates {
-            let at_obs = self.first_estimates_observation(obs, el, &robot_at, &feature_at);
-            let at = linearize_pairing(
-                self.config.measurement,
-                &robot_at,
-                &at_obs,
-                &feature_at,
-                el.kind,
-            )?;
-            if at.dim == l.dim {
-                l.wrt_robot = at.wrt_robot;
-                l.wrt_feature = at.wrt_feature;
-            }
-        }
-        if self.config.linearization == Linearization::Standard
-            && self.config.segment_jacobians_on_line
-        {
+        // FEJ takes the segment observation on the anchored line; the standard EKF on the
+        // current line if asked (`EkfConfig::segment_jacobians_on_line`).
+        let on_line = match self.config.linearization {
+            Linearization::FirstEstimates => true,
+            Linearization::Standard => self.config.segment_jacobians_on_line,
+            Linearization::ObservabilityConstrained => false,
+        };
+        if on_line {
             let at_obs = self.first_estimates_observation(obs, el, &robot_at, &feature_at);
             let at = linearize_pairing(
                 self.config.measurement,
@@ -510,13 +501,15 @@ impl SpMapFilter {
         Ok(l)
     }
 
-    /// The observation FEJ linearises a pairing with. The implicit constraint of two
-    /// segments, `h = (y_EF, θ_EF)`, depends on where F's frame sits along its line unless
-    /// `h = 0` (the rotation by `θ_EF` mixes the bound-out slide into `y_EF`), so its
-    /// Jacobians annihilate the segment's two-row nullspace only at `h = 0`: there the
-    /// observed frame is taken on the anchored map line, `ẑ* = ⊖x̄_R ⊕ x̄_F ⊕ (−x_EF, 0, 0)`,
-    /// at the along-line offset `x_EF` it has now. Every other pairing is linearised with the
-    /// observation as it is (their Jacobians annihilate the nullspace at any `ẑ`).
+    /// The observation a pairing's Jacobians are taken with on the line, at `robot_at` and
+    /// `feature_at` (FEJ's anchors, or the current estimates with
+    /// [`EkfConfig::segment_jacobians_on_line`]). The implicit constraint of two segments,
+    /// `h = (y_EF, θ_EF)`, depends on where F's frame sits along its line unless `h = 0`
+    /// (the rotation by `θ_EF` mixes the bound-out slide into `y_EF`), so its Jacobians
+    /// annihilate the segment's two-row nullspace only at `h = 0`: there the observed frame
+    /// is taken on the map line, `ẑ* = ⊖x̄_R ⊕ x̄_F ⊕ (−x_EF, 0, 0)`, at the along-line offset
+    /// `x_EF` it has now ([`observation_on_line`]). Every other pairing is linearised with
+    /// the observation as it is (their Jacobians annihilate the nullspace at any `ẑ`).
     fn first_estimates_observation(
         &self,
         obs: &Observation,
