@@ -248,6 +248,9 @@ struct RunRow {
     /// NEES per step (for the Monte Carlo statistics; not written).
     #[serde(skip)]
     nees: Vec<Option<f64>>,
+    /// Each axis's squared error over its variance per step (`axis_nees`; not written).
+    #[serde(skip)]
+    axes: Vec<Option<[f64; 3]>>,
 }
 
 pub(crate) fn closures(
@@ -352,6 +355,14 @@ fn one_run(
         stopped: s.stopped.as_ref().map(|r| r.error.clone()),
         closures,
         nees: finished.records.iter().map(|r| r.nees).collect(),
+        axes: finished
+            .records
+            .iter()
+            .map(|r| {
+                let estimate = segslam_geometry::Gaussian { mean: r.robot, cov: r.robot_cov };
+                r.reference.and_then(|t| segslam_eval::nees::axis_nees(&estimate, &t).ok())
+            })
+            .collect(),
     })
 }
 
@@ -401,6 +412,27 @@ fn monte_carlo(rows: &[&RunRow]) -> Option<(f64, f64, (f64, f64))> {
     Some((mean, inside as f64 / mc.anees.len() as f64, (mc.anees_band.lower, mc.anees_band.upper)))
 }
 
+/// Each axis's squared error over its variance (x, y, θ), averaged over the runs and then
+/// over the steps where every run has one: which axis the Monte Carlo ANEES comes from.
+fn monte_carlo_axes(rows: &[&RunRow]) -> Option<[f64; 3]> {
+    let n = rows.first()?.axes.len();
+    if rows.iter().any(|r| r.axes.len() != n) {
+        return None;
+    }
+    let mut sum = [0.0; 3];
+    let mut steps = 0usize;
+    for k in 0..n {
+        let Some(at): Option<Vec<[f64; 3]>> = rows.iter().map(|r| r.axes[k]).collect() else {
+            continue;
+        };
+        for (s, a) in sum.iter_mut().enumerate() {
+            *a += at.iter().map(|v| v[s]).sum::<f64>() / at.len() as f64;
+        }
+        steps += 1;
+    }
+    (steps > 0).then(|| sum.map(|v| v / steps as f64))
+}
+
 /// The results of an experiment, as written to `results.json`.
 #[derive(Debug, Serialize)]
 struct Results<'a> {
@@ -443,8 +475,8 @@ fn write_results(out: &Path, name: &str, command: &str, rows: &[RunRow], md: &st
 fn loop_table(rows: &[RunRow], groups: &[String], estimators: &[String]) -> String {
     let mut md = String::from(
         "| world | estimator | runs | ATE RMSE m, median [min–max] | odometry ATE m | ANEES per \
-         run, median [min–max] | MC ANEES (steps in 95 % band) | loops closed | wrong pairings \
-         | healthy |\n|---|---|---|---|---|---|---|---|---|---|\n",
+         run, median [min–max] | MC ANEES (steps in 95 % band) | MC x / y / θ | loops closed | \
+         wrong pairings | healthy |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for g in groups {
         for e in estimators {
@@ -459,6 +491,8 @@ fn loop_table(rows: &[RunRow], groups: &[String], estimators: &[String]) -> Stri
             let mc = monte_carlo(&sel).map_or("–".into(), |(m, f, (lo, hi))| {
                 format!("{m:.1} ({:.0} %, band {lo:.2}–{hi:.2})", 100.0 * f)
             });
+            let axes = monte_carlo_axes(&sel)
+                .map_or("–".into(), |[x, y, t]| format!("{x:.2} / {y:.2} / {t:.2}"));
             let loops = sel.iter().map(|r| r.closures.len()).max().unwrap_or(0);
             let closed: Vec<String> = (0..loops)
                 .map(|k| {
@@ -471,7 +505,7 @@ fn loop_table(rows: &[RunRow], groups: &[String], estimators: &[String]) -> Stri
             let healthy = sel.iter().filter(|r| r.healthy == Some(true)).count();
             let _ = writeln!(
                 md,
-                "| {g} | {e} | {} | {} | {} | {} | {mc} | {} | {} | {healthy}/{} |",
+                "| {g} | {e} | {} | {} | {} | {} | {mc} | {axes} | {} | {} | {healthy}/{} |",
                 sel.len(),
                 spread(&ate),
                 spread(&odo),

@@ -36,6 +36,31 @@ pub fn heading_nees(estimate: &Gaussian<Pose2>, truth: &Pose2) -> Result<f64, Ev
     Ok(e * e / var)
 }
 
+/// Each axis's squared error over its own variance, `(e_x²/P_xx, e_y²/P_yy, e_θ²/P_θθ)`,
+/// the heading error wrapped: which axis a NEES comes from. Each averages 1 for a consistent
+/// estimate; they sum to the NEES only when the axes are uncorrelated. The robot's excess
+/// along a corridor that no wall observes shows in one of them alone (`docs/results.md`,
+/// "Where the tree's inconsistency is").
+///
+/// # Errors
+/// [`EvalError::Singular`] for a variance that is not positive and finite.
+pub fn axis_nees(estimate: &Gaussian<Pose2>, truth: &Pose2) -> Result<[f64; 3], EvalError> {
+    let e = [
+        estimate.mean.x - truth.x,
+        estimate.mean.y - truth.y,
+        segslam_geometry::angle_diff(estimate.mean.theta, truth.theta),
+    ];
+    let mut out = [0.0; 3];
+    for (k, (o, e)) in out.iter_mut().zip(e).enumerate() {
+        let var = estimate.cov[(k, k)];
+        if !(var > 0.0 && var.is_finite()) {
+            return Err(EvalError::Singular(format!("variance {var} of axis {k}")));
+        }
+        *o = e * e / var;
+    }
+    Ok(out)
+}
+
 fn check_confidence(confidence: f64) -> Result<(), EvalError> {
     if confidence > 0.0 && confidence < 1.0 {
         Ok(())
@@ -241,6 +266,21 @@ impl MonteCarloNees {
 mod tests {
     use super::*;
     use nalgebra::Matrix3;
+
+    #[test]
+    fn axis_nees_is_each_squared_error_over_its_variance_with_the_angle_wrapped() {
+        let cov = Matrix3::new(4e-2, 1e-2, 0.0, 1e-2, 1e-2, 0.0, 0.0, 0.0, 1e-4);
+        let estimate = Gaussian { mean: Pose2::new(1.2, -0.1, 3.13), cov };
+        let truth = Pose2::new(1.0, 0.0, -3.13);
+        let a = axis_nees(&estimate, &truth).expect("positive variances");
+        let dt = 2.0 * std::f64::consts::PI - 6.26; // 3.13 − (−3.13), wrapped
+        let want = [0.04 / 4e-2, 0.01 / 1e-2, dt * dt / 1e-4];
+        for (got, want) in a.iter().zip(want) {
+            assert!((got - want).abs() < 1e-9 * want.max(1.0), "{a:?} vs {want}");
+        }
+        let zero = Gaussian { mean: truth, cov: Matrix3::zeros() };
+        assert!(matches!(axis_nees(&zero, &truth), Err(EvalError::Singular(_))));
+    }
 
     #[test]
     fn nees_of_a_pose_wraps_the_angle() {
