@@ -39,9 +39,10 @@ use serde::{Deserialize, Serialize};
 
 pub(crate) mod corridor;
 mod monte_carlo;
+mod tables;
 
 pub(crate) use monte_carlo::monte_carlo_nees;
-use monte_carlo::{monte_carlo, monte_carlo_axes, spread};
+use tables::{loop_table, opt, real_table};
 
 use crate::report::{Provenance, provenance, workspace_target, write_json};
 use crate::run::{Finished, Outputs, RunArgs, execute_with, prepare};
@@ -232,6 +233,8 @@ struct RunRow {
     /// The estimator's own time (s): the run's steps without the front end and extraction.
     estimator_s: f64,
     realtime_factor: f64,
+    /// Time covered by the processed scans (s).
+    log_duration_s: f64,
     step_ms_p50: f64,
     step_ms_p95: f64,
     step_ms_max: f64,
@@ -341,6 +344,7 @@ fn one_run(
         wall_s: s.wall_s,
         estimator_s: s.estimator_s,
         realtime_factor: s.realtime_factor,
+        log_duration_s: s.log_duration_s,
         step_ms_p50: s.step_ms.p50,
         step_ms_p95: s.step_ms.p95,
         step_ms_max: s.step_ms.max,
@@ -413,62 +417,6 @@ fn write_results(out: &Path, name: &str, command: &str, rows: &[RunRow], md: &st
     println!("{md}");
     println!("wrote {} and results.json", out.join("results.md").display());
     Ok(())
-}
-
-/// The loop table: per group and estimator, ATE, ANEES, closures per loop.
-fn loop_table(rows: &[RunRow], groups: &[String], estimators: &[String]) -> String {
-    let mut md = String::from(
-        "| world | estimator | runs | ATE RMSE m, median [min–max] | odometry ATE m | ANEES per \
-         run, median [min–max] | MC ANEES (steps in 95 % band) | MC x / y / θ | loops closed | \
-         wrong pairings | healthy |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
-    );
-    for g in groups {
-        for e in estimators {
-            let sel: Vec<&RunRow> =
-                rows.iter().filter(|r| &r.group == g && &r.estimator == e).collect();
-            if sel.is_empty() {
-                continue;
-            }
-            let ate: Vec<f64> = sel.iter().filter_map(|r| r.ate_rmse).collect();
-            let odo: Vec<f64> = sel.iter().filter_map(|r| r.odometry_ate_rmse).collect();
-            let anees: Vec<f64> = sel.iter().filter_map(|r| r.anees).collect();
-            let mc = monte_carlo(&sel).map_or("–".into(), |(m, f, (lo, hi))| {
-                format!("{m:.1} ({:.0} %, band {lo:.2}–{hi:.2})", 100.0 * f)
-            });
-            let axes = monte_carlo_axes(&sel)
-                .map_or("–".into(), |[x, y, t]| format!("{x:.2} / {y:.2} / {t:.2}"));
-            let loops = sel.iter().map(|r| r.closures.len()).max().unwrap_or(0);
-            let closed: Vec<String> = (0..loops)
-                .map(|k| {
-                    let n =
-                        sel.iter().filter(|r| r.closures.get(k).is_some_and(|c| c.closed)).count();
-                    format!("#{}: {n}/{}", k + 1, sel.len())
-                })
-                .collect();
-            let wrong: usize = sel.iter().filter_map(|r| r.mismatched).sum();
-            let healthy = sel.iter().filter(|r| r.healthy == Some(true)).count();
-            let _ = writeln!(
-                md,
-                "| {g} | {e} | {} | {} | {} | {} | {mc} | {axes} | {} | {} | {healthy}/{} |",
-                sel.len(),
-                spread(&ate),
-                spread(&odo),
-                spread(&anees),
-                if closed.is_empty() { "no revisit".into() } else { closed.join(", ") },
-                if sel.iter().any(|r| r.mismatched.is_some()) {
-                    wrong.to_string()
-                } else {
-                    "–".into()
-                },
-                sel.len()
-            );
-        }
-    }
-    md
-}
-
-fn opt(v: Option<f64>, digits: usize) -> String {
-    v.map_or("–".into(), |v| format!("{v:.digits$}"))
 }
 
 /// Runs `cargo xtask experiment`.
@@ -593,39 +541,7 @@ pub(crate) fn run(args: &ExperimentArgs, registry: &Registry) -> Result<()> {
             if rows.is_empty() {
                 bail!("no runs");
             }
-            let mut md = String::from(
-                "| dataset | estimator | scans | features | relations n | trans error m, mean ± std \
-                 | rot error °, mean | dead reckoning m, ° | wall s | estimator s | real-time factor \
-                 | step ms p50 / p95 / max | healthy |\n\
-                 |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
-            );
-            for r in &rows {
-                let _ = writeln!(
-                    md,
-                    "| {} | {} | {} | {} | {} | {} ± {} | {} | {}, {} | {:.1} | {:.2} | {:.1} | {:.2} / {:.2} / {:.1} | {} |",
-                    r.group,
-                    r.estimator,
-                    r.scans,
-                    r.features,
-                    r.relations_n.map_or("–".into(), |n| n.to_string()),
-                    opt(r.relations_trans_mean, 3),
-                    opt(r.relations_trans_std, 3),
-                    opt(r.relations_rot_mean_deg, 2),
-                    opt(r.odometry_relations_trans_mean, 3),
-                    opt(r.odometry_relations_rot_mean_deg, 2),
-                    r.wall_s,
-                    r.estimator_s,
-                    r.realtime_factor,
-                    r.step_ms_p50,
-                    r.step_ms_p95,
-                    r.step_ms_max,
-                    match (&r.stopped, r.healthy) {
-                        (Some(e), _) => format!("stopped: {e}"),
-                        (None, Some(h)) => h.to_string(),
-                        (None, None) => "–".into(),
-                    }
-                );
-            }
+            let md = real_table(&rows);
             let command = args.command(&format!("real --datasets {}", datasets.join(",")));
             write_results(&out, "real", &command, &rows, &md)
         }
