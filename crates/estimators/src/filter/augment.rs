@@ -286,42 +286,29 @@ impl SpMapFilter {
         if self.config.state_form == StateForm::Perturbation {
             return self.change_perturbation_base_to_robot();
         }
+        // Additive errors: `e'_E = D_E e_E + A_E e_R`, a row pass and a column pass.
         self.sync_upper();
         self.touch();
         let n = self.dim();
         let robot = self.robot;
-        let additive = self.config.state_form == StateForm::Additive;
         let mut a = Vec::with_capacity(self.elements.len());
         for el in &mut self.elements {
-            if additive {
-                let (ax, dx) =
-                    super::state_form::additive_base_change(&robot, &el.estimate, el.kind);
-                el.estimate = robot.between(&el.estimate);
-                a.push((el.offset, el.kind.dof(), ax, Some(dx)));
-            } else {
-                let bc = change_of_base(&robot, &el.estimate, el.kind);
-                el.estimate = bc.new_from_element;
-                a.push((el.offset, el.kind.dof(), bc.wrt_base, None));
-            }
+            let (ax, dx) = super::state_form::additive_base_change(&robot, &el.estimate, el.kind);
+            el.estimate = robot.between(&el.estimate);
+            a.push((el.offset, el.kind.dof(), ax, dx));
         }
-        // Rows: P_X· ← D_X P_X· + A_X P_R· (D = I for perturbations; reads the robot rows,
-        // which this pass leaves alone). Column by column: the matrix is column-major, so
-        // each column's rows are read and written in order (element by element along a row
-        // of the matrix, every access was a cache miss: 293 ms a step at 1404 features).
+        // Rows: P_X· ← D_X P_X· + A_X P_R· (reads the robot rows, which this pass leaves
+        // alone). Column by column: the matrix is column-major, so each column's rows are
+        // read and written in order (element by element along a row of the matrix, every
+        // access was a cache miss: 293 ms a step at 1404 features).
         for c in 0..n {
             let pr = Vector3::new(self.p[(0, c)], self.p[(1, c)], self.p[(2, c)]);
             for &(o, d, ax, dx) in &a {
                 let add = ax * pr;
-                if let Some(dx) = dx {
-                    let own = Vector3::from_fn(|r, _| if r < d { self.p[(o + r, c)] } else { 0.0 });
-                    let own = dx * own;
-                    for r in 0..d {
-                        self.p[(o + r, c)] = own[r] + add[r];
-                    }
-                } else {
-                    for r in 0..d {
-                        self.p[(o + r, c)] += add[r];
-                    }
+                let own = Vector3::from_fn(|r, _| if r < d { self.p[(o + r, c)] } else { 0.0 });
+                let own = dx * own;
+                for r in 0..d {
+                    self.p[(o + r, c)] = own[r] + add[r];
                 }
             }
         }
@@ -331,16 +318,10 @@ impl SpMapFilter {
             for r in 0..n {
                 let pr = Vector3::new(self.p[(r, 0)], self.p[(r, 1)], self.p[(r, 2)]);
                 let add = ay * pr;
-                if let Some(dy) = dy {
-                    let own = Vector3::from_fn(|c, _| if c < d { self.p[(r, o + c)] } else { 0.0 });
-                    let own = dy * own;
-                    for c in 0..d {
-                        self.p[(r, o + c)] = own[c] + add[c];
-                    }
-                } else {
-                    for c in 0..d {
-                        self.p[(r, o + c)] += add[c];
-                    }
+                let own = Vector3::from_fn(|c, _| if c < d { self.p[(r, o + c)] } else { 0.0 });
+                let own = dy * own;
+                for c in 0..d {
+                    self.p[(r, o + c)] = own[c] + add[c];
                 }
             }
         }
