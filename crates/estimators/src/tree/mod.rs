@@ -592,6 +592,26 @@ mod tests {
     use segslam_association::{KnownCorrespondences, Pairing};
     use segslam_geometry::Segment;
 
+    /// Six alternating walls along x, both tests' map.
+    fn corridor_walls() -> Vec<Pose2> {
+        (0..6).map(|k| Pose2::new(1.5 * k as f64, 2.0 - 4.0 * (k % 2) as f64, 0.05)).collect()
+    }
+
+    /// The walls within `reach` (along x) of the robot at `truth`, seen exactly, labelled
+    /// by index.
+    fn seen_walls(walls: &[Pose2], truth: &Pose2, reach: f64) -> Vec<Observation> {
+        let r = nalgebra::Matrix2::new(1e-4, 0.0, 0.0, 4e-5);
+        walls
+            .iter()
+            .enumerate()
+            .filter(|(_, w)| (w.x - truth.x).abs() < reach)
+            .map(|(k, w)| {
+                let seg = Segment::new(truth.between(w), -1.0, 1.0).expect("segment");
+                Observation::segment(&seg, &r).expect("valid").with_id(k as u64)
+            })
+            .collect()
+    }
+
     /// The optimistic tree restores its block structure on the groups an operation touched
     /// only: after every step of a run that adds frames and comes back to its first walls,
     /// no covariance entry between two frames' groups is left.
@@ -600,24 +620,14 @@ mod tests {
         let start = Gaussian::new(Pose2::IDENTITY, Matrix3::identity() * 1e-4).expect("valid");
         let config = TreeConfig { optimistic: true, ..TreeConfig::paper() };
         let mut tree = Tree::new(config, &start).expect("tree");
-        let r = nalgebra::Matrix2::new(1e-4, 0.0, 0.0, 4e-5);
-        let walls: Vec<Pose2> =
-            (0..6).map(|k| Pose2::new(1.5 * k as f64, 2.0 - 4.0 * (k % 2) as f64, 0.05)).collect();
+        let walls = corridor_walls();
         let q = Matrix3::from_diagonal(&[1e-3, 5e-4, 2e-4].into());
         let mut truth = Pose2::IDENTITY;
         let route: Vec<Pose2> = (0..12)
             .map(|k| if k < 6 { Pose2::new(1.5, 0.0, 0.0) } else { Pose2::new(-1.5, 0.0, 0.0) })
             .collect();
         for u in &route {
-            let seen: Vec<Observation> = walls
-                .iter()
-                .enumerate()
-                .filter(|(_, w)| (w.x - truth.x).abs() < 2.0)
-                .map(|(k, w)| {
-                    let seg = Segment::new(truth.between(w), -1.0, 1.0).expect("segment");
-                    Observation::segment(&seg, &r).expect("valid").with_id(k as u64)
-                })
-                .collect();
+            let seen = seen_walls(&walls, &truth, 2.0);
             tree.update(&seen, &KnownCorrespondences).expect("update");
             let group_of = |offset: usize| -> usize {
                 tree.filter
@@ -666,23 +676,13 @@ mod tests {
     fn the_full_chain_covariances_are_the_dense_sums() {
         let start = Gaussian::new(Pose2::IDENTITY, Matrix3::identity() * 1e-4).expect("valid");
         let mut tree = Tree::new(TreeConfig::paper(), &start).expect("tree");
-        let r = nalgebra::Matrix2::new(1e-4, 0.0, 0.0, 4e-5);
-        let walls: Vec<Pose2> =
-            (0..6).map(|k| Pose2::new(1.5 * k as f64, 2.0 - 4.0 * (k % 2) as f64, 0.05)).collect();
+        let walls = corridor_walls();
         let q = Matrix3::from_diagonal(&[1e-3, 5e-4, 2e-4].into());
         let mut truth = Pose2::IDENTITY;
         let mut correlated = 0usize;
         for k in 0..12 {
             let u = if k < 6 { Pose2::new(1.5, 0.0, 0.1) } else { Pose2::new(-1.5, 0.0, -0.1) };
-            let seen: Vec<Observation> = walls
-                .iter()
-                .enumerate()
-                .filter(|(_, w)| (w.x - truth.x).abs() < 3.5)
-                .map(|(k, w)| {
-                    let seg = Segment::new(truth.between(w), -1.0, 1.0).expect("segment");
-                    Observation::segment(&seg, &r).expect("valid").with_id(k as u64)
-                })
-                .collect();
+            let seen = seen_walls(&walls, &truth, 3.5);
             tree.update(&seen, &KnownCorrespondences).expect("update");
             let c = tree.chain().expect("chain").clone();
             let m = c.offsets.len() - 1;

@@ -170,15 +170,9 @@ impl TreeView<'_> {
         let el = &self.tree.filter.elements()[e];
         let a = self.frame(j)?;
         let robot = self.chain.poses.get(a)?;
-        let mut l = linearize_pairing(
-            self.tree.filter.config().measurement,
-            robot,
-            obs,
-            &el.estimate,
-            el.kind,
-        )
-        .ok()?;
         let config = self.tree.filter.config();
+        let mut l =
+            linearize_pairing(config.measurement, robot, obs, &el.estimate, el.kind).ok()?;
         if config.segment_jacobians_on_line {
             // The Jacobians on the map line (`EkfConfig::segment_jacobians_on_line`), the
             // innovation from the observation.
