@@ -468,18 +468,14 @@ impl SpMapFilter {
             Linearization::ObservabilityConstrained => false,
         };
         if on_line {
-            let at_obs = self.first_estimates_observation(obs, el, &robot_at, &feature_at);
-            let at = linearize_pairing(
+            jacobians_on_line(
                 self.config.measurement,
-                &robot_at,
-                &at_obs,
-                &feature_at,
+                obs,
                 el.kind,
+                (&self.robot, &el.estimate),
+                (&robot_at, &feature_at),
+                &mut l,
             )?;
-            if at.dim == l.dim {
-                l.wrt_robot = at.wrt_robot;
-                l.wrt_feature = at.wrt_feature;
-            }
         }
         if form == StateForm::Additive {
             let r = state_form::additive_from_perturbation(FeatureKind::Robot, &robot_at);
@@ -499,31 +495,6 @@ impl SpMapFilter {
             l.wrt_feature = f;
         }
         Ok(l)
-    }
-
-    /// The observation a pairing's Jacobians are taken with on the line, at `robot_at` and
-    /// `feature_at` (FEJ's anchors, or the current estimates with
-    /// [`EkfConfig::segment_jacobians_on_line`]). The implicit constraint of two segments,
-    /// `h = (y_EF, θ_EF)`, depends on where F's frame sits along its line unless `h = 0`
-    /// (the rotation by `θ_EF` mixes the bound-out slide into `y_EF`), so its Jacobians
-    /// annihilate the segment's two-row nullspace only at `h = 0`: there the observed frame
-    /// is taken on the map line, `ẑ* = ⊖x̄_R ⊕ x̄_F ⊕ (−x_EF, 0, 0)`, at the along-line offset
-    /// `x_EF` it has now ([`observation_on_line`]). Every other pairing is linearised with
-    /// the observation as it is (their Jacobians annihilate the nullspace at any `ẑ`).
-    fn first_estimates_observation(
-        &self,
-        obs: &Observation,
-        el: &Element,
-        robot_at: &Pose2,
-        feature_at: &Pose2,
-    ) -> Observation {
-        observation_on_line(
-            self.config.measurement,
-            obs,
-            el.kind,
-            (&self.robot, &el.estimate),
-            (robot_at, feature_at),
-        )
     }
 
     /// Element `e`'s rows of the nullspace the filter carries (at its anchor), when it keeps
@@ -628,6 +599,36 @@ impl SpMapFilter {
     }
 }
 
+/// `l`'s Jacobians replaced by those taken at `at` with the observation on the map line
+/// ([`observation_on_line`]), its innovation left as it is: FEJ's anchors, or the current
+/// estimates with [`EkfConfig::segment_jacobians_on_line`](crate::EkfConfig::segment_jacobians_on_line).
+/// The implicit constraint of two segments, `h = (y_EF, θ_EF)`, depends on where F's frame
+/// sits along its line unless `h = 0` (the rotation by `θ_EF` mixes the bound-out slide into
+/// `y_EF`), so its Jacobians annihilate the segment's two-row nullspace only at `h = 0`:
+/// there the observed frame is taken on the map line, `ẑ* = ⊖x̄_R ⊕ x̄_F ⊕ (−x_EF, 0, 0)`,
+/// at the along-line offset `x_EF` it has now. Every other pairing keeps the Jacobians at
+/// the observation as it is (theirs annihilate the nullspace at any `ẑ`). `now` is the
+/// robot and the feature at their current estimates (where `l` was linearised).
+///
+/// # Errors
+/// What [`linearize_pairing`] returns at `at`.
+pub(crate) fn jacobians_on_line(
+    measurement: MeasurementForm,
+    obs: &Observation,
+    kind: FeatureKind,
+    now: (&Pose2, &Pose2),
+    at: (&Pose2, &Pose2),
+    l: &mut MeasurementLinearization,
+) -> Result<(), EstimatorError> {
+    let on_line = observation_on_line(measurement, obs, kind, now, at);
+    let j = linearize_pairing(measurement, at.0, &on_line, at.1, kind)?;
+    if j.dim == l.dim {
+        l.wrt_robot = j.wrt_robot;
+        l.wrt_feature = j.wrt_feature;
+    }
+    Ok(())
+}
+
 /// The observation a segment pairing is linearised with when its Jacobians must annihilate
 /// what a segment cannot observe: for the implicit constraint between an observed and a
 /// mapped segment, the observed frame taken on the map line `x_at_F ⊕ (−x_EF, 0, 0)` at the
@@ -636,7 +637,7 @@ impl SpMapFilter {
 /// and the feature at their current estimates, `at` where the Jacobians are taken (the same
 /// for [`EkfConfig::segment_jacobians_on_line`](crate::EkfConfig::segment_jacobians_on_line),
 /// the anchors for first-estimates Jacobians).
-pub(crate) fn observation_on_line(
+fn observation_on_line(
     measurement: MeasurementForm,
     obs: &Observation,
     kind: FeatureKind,

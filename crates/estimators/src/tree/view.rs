@@ -9,7 +9,7 @@ use segslam_geometry::{FeatureKind, Observation, Segment};
 
 use super::{Chain, Tree};
 use crate::checks::{perturbation_to_additive, symmetrize3};
-use crate::filter::{JacobianBlock, observation_on_line, overlap_gate};
+use crate::filter::{JacobianBlock, jacobians_on_line, overlap_gate};
 use crate::{MeasurementLinearization, linearize_pairing};
 
 /// The tree seen by an associator: the observations of one scan and every feature, each
@@ -177,13 +177,7 @@ impl TreeView<'_> {
             // The Jacobians on the map line (`EkfConfig::segment_jacobians_on_line`), the
             // innovation from the observation.
             let now = (robot, &el.estimate);
-            let at_obs = observation_on_line(config.measurement, obs, el.kind, now, now);
-            let at = linearize_pairing(config.measurement, robot, &at_obs, &el.estimate, el.kind)
-                .ok()?;
-            if at.dim == l.dim {
-                l.wrt_robot = at.wrt_robot;
-                l.wrt_feature = at.wrt_feature;
-            }
+            jacobians_on_line(config.measurement, obs, el.kind, now, now, &mut l).ok()?;
         }
         let mut blocks: Vec<JacobianBlock> = (a..self.chain.poses.len())
             .map(|link| JacobianBlock {
