@@ -627,10 +627,10 @@ mod tests {
         assert_eq!(config, expected);
     }
 
-    /// Each on-the-line fixture is its base configuration (the preset, the known ids, the
-    /// wide gates) but for `segment_jacobians_on_line`.
+    /// Each at-the-observation fixture is its base configuration (the preset, the known
+    /// ids, the wide gates) but for `segment_jacobians_on_line`, off as in the paper's EKF.
     #[test]
-    fn the_on_line_fixtures_are_their_bases_but_for_the_segment_jacobians() {
+    fn the_at_observation_fixtures_are_their_bases_but_for_the_segment_jacobians() {
         use segslam_estimators::{EkfConfig, EstimatorConfig};
         use segslam_pipeline::RunConfig;
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/configs");
@@ -638,15 +638,17 @@ mod tests {
             let text = std::fs::read_to_string(dir.join(name)).expect("the fixture is committed");
             RunConfig::from_toml(&text).expect("valid")
         };
-        let on_line = EkfConfig { segment_jacobians_on_line: true, ..EkfConfig::robust() };
-        let on_line = EstimatorConfig::new("ekf", &on_line).expect("serialises");
+        assert!(EkfConfig::robust().segment_jacobians_on_line, "the presets take the line");
+        let at = EkfConfig { segment_jacobians_on_line: false, ..EkfConfig::robust() };
+        let at = EstimatorConfig::new("ekf", &at).expect("serialises");
         for (fixture, base) in [
-            ("simulator-on-line.toml", RunConfig::simulator()),
-            ("simulator-known-on-line.toml", read("simulator-known.toml")),
-            ("simulator-wide-gates-on-line.toml", read("simulator-wide-gates.toml")),
+            ("simulator-at-observation.toml", RunConfig::simulator()),
+            ("simulator-known-at-observation.toml", read("simulator-known.toml")),
+            ("simulator-wide-gates-at-observation.toml", read("simulator-wide-gates.toml")),
         ] {
+            assert_ne!(read(fixture), base, "{fixture}");
             let mut expected = base;
-            expected.estimator = on_line.clone();
+            expected.estimator = at.clone();
             assert_eq!(read(fixture), expected, "{fixture}");
         }
     }

@@ -118,8 +118,9 @@ pub struct EkfConfig {
     /// the observation, every innovation leaks a little information into them, and over
     /// thousands of scans of the same walls the filter becomes sure of the robot's position
     /// along a corridor that no wall observes (`docs/results.md`, "The segment constraint
-    /// linearised on the map line"). `false` (the paper's EKF, and every preset until it
-    /// is re-measured with it): at the observation. First-estimates Jacobians always take
+    /// linearised on the map line"). `true` in [`robust`](Self::robust) and so in every
+    /// preset of the pipeline; `false` in [`paper`](Self::paper), the paper's EKF (and
+    /// Section 2's reproduction): at the observation. First-estimates Jacobians always take
     /// the anchored line ([`Linearization::FirstEstimates`](crate::Linearization)); the
     /// OC-EKF projects instead and ignores this.
     pub segment_jacobians_on_line: bool,
@@ -154,11 +155,19 @@ impl EkfConfig {
     /// ([`new_feature_confidence`](Self::new_feature_confidence)): on simulated runs of the
     /// built-in worlds with JCBB at 95 %, the paper's rule maps each wall about three times
     /// (`tests/end_to_end.rs`); and a join's association with the local map's base inflated
-    /// 2² ([`join_base_inflation`](Self::join_base_inflation)). What [`EstimatorConfig::from_name`](crate::EstimatorConfig::from_name)
-    /// builds.
+    /// 2² ([`join_base_inflation`](Self::join_base_inflation)); the segment constraint's
+    /// Jacobians on the map line ([`segment_jacobians_on_line`](Self::segment_jacobians_on_line):
+    /// with known ids, the tree's Monte Carlo ANEES on `two-loops` 5.3 -> 2.8, the standard
+    /// EKF's 16.7 -> 7.2, `docs/results.md`). What
+    /// [`EstimatorConfig::from_name`](crate::EstimatorConfig::from_name) builds.
     #[must_use]
     pub fn robust() -> Self {
-        Self { new_feature_confidence: Some(0.999), join_base_inflation: 2.0, ..Self::paper() }
+        Self {
+            new_feature_confidence: Some(0.999),
+            join_base_inflation: 2.0,
+            segment_jacobians_on_line: true,
+            ..Self::paper()
+        }
     }
 
     /// The same with the explicit measurement equation `z = ⊖x_R ⊕ x_F`.

@@ -351,7 +351,7 @@ mod tests {
         // The paper's rules, spelt out (`null` in JSON, `"none"` in TOML).
         for none in ["null", r#""none""#] {
             let text = format!(
-                r#"{{"kind": "ekf", "new_feature_confidence": {none}, "unpaired_scan_inflation": 1, "join_base_inflation": 1}}"#
+                r#"{{"kind": "ekf", "new_feature_confidence": {none}, "unpaired_scan_inflation": 1, "join_base_inflation": 1, "segment_jacobians_on_line": false}}"#
             );
             let c = r.normalize(&config(&text)).expect("ok");
             assert_eq!(c, r.get("ekf").expect("known").variants().expect("v")[0].config);
