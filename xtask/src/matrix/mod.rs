@@ -386,7 +386,7 @@ pub(crate) fn run(args: &MatrixArgs, registry: &Registry) -> Result<()> {
         wall_s: wall,
         notes,
     };
-    write_json(&out.join("runs").join(run_file(args.shard)), &run_note)?;
+    write_json(&out.join("runs").join(run_file(args.shard, &cells)), &run_note)?;
     // A shard's folder may be shared with the other shards still running: the report is
     // written once they are all done, by `matrix report`.
     match args.shard {
@@ -406,11 +406,20 @@ pub(crate) fn run(args: &MatrixArgs, registry: &Registry) -> Result<()> {
     Ok(())
 }
 
-/// The file recording one invocation's wall time (one per shard).
-fn run_file(shard: Option<(usize, usize)>) -> String {
+/// The file recording one invocation's wall time: one per shard, and otherwise one per set of
+/// cells (named by the hash of their paths), so that invocations adding other cells to a
+/// folder (a floor after the default matrix) each keep their note for the report, and one
+/// re-running the same cells (`--resume`, another configuration) replaces its own, as it
+/// replaces their cells' files.
+fn run_file(shard: Option<(usize, usize)>, cells: &[Cell]) -> String {
     match shard {
         Some((k, n)) => format!("matrix-run-shard-{k}-of-{n}.json"),
-        None => "matrix-run.json".into(),
+        None => {
+            let paths: Vec<String> =
+                cells.iter().map(|c| c.key.rel_path().display().to_string()).collect();
+            let parts: Vec<&[u8]> = paths.iter().map(|p| p.as_bytes()).collect();
+            format!("matrix-run-{}.json", cell::fnv1a(&parts))
+        }
     }
 }
 
@@ -500,6 +509,41 @@ mod tests {
         serde_json::from_str(&text).expect("json")
     }
 
+    /// Two invocations adding different cells to one folder each keep their note, and the
+    /// report lists both.
+    #[test]
+    fn invocations_adding_cells_to_a_folder_are_all_in_the_report() {
+        let registry = Registry::builtin();
+        let out = std::env::temp_dir().join(format!("segslam-matrix-notes-{}", std::process::id()));
+        let out_s = out.display().to_string();
+        for world in ["loop", "office"] {
+            let v = [
+                "--estimators",
+                "odometry",
+                "--worlds",
+                world,
+                "--datasets",
+                "none",
+                "--seeds",
+                "1",
+                "--max-scans",
+                "40",
+                "--jobs",
+                "1",
+                "--out",
+                &out_s,
+            ];
+            run(&args(&v), &registry).expect("the matrix runs");
+        }
+        let notes = report::read_run_notes(&out);
+        assert_eq!(notes.len(), 2, "{notes:?}");
+        let md = std::fs::read_to_string(out.join("report.md")).expect("report");
+        // (The command line is the process's: the test harness's here.)
+        assert_eq!(md.matches(": 1 cells run, 0 skipped as done").count(), 2, "{md}");
+        assert_eq!(read_cells_count(&out), 2);
+        std::fs::remove_dir_all(&out).ok();
+    }
+
     /// The same cells with one job and two, run in two shards and merged, and resumed: the
     /// same numbers (timings aside), and the same report.
     #[test]
@@ -557,7 +601,15 @@ mod tests {
         let before = json(&cell_file(&one, &cells[0].key));
         std::fs::remove_file(cell_file(&one, &cells[0].key)).expect("remove");
         with(&["--jobs", "1", "--resume"], "one");
-        let note = json(&one.join("runs/matrix-run.json"));
+        let notes: Vec<PathBuf> = std::fs::read_dir(one.join("runs"))
+            .expect("runs")
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("matrix-run"))
+            })
+            .collect();
+        assert_eq!(notes.len(), 1, "the same cells keep one note: {notes:?}");
+        let note = json(&notes[0]);
         assert_eq!(note["ran"].as_u64(), Some(1), "{note}");
         assert_eq!(note["skipped"].as_u64(), Some(3), "{note}");
         let after = json(&cell_file(&one, &cells[0].key));

@@ -722,7 +722,8 @@ fn markdown(
     md
 }
 
-fn read_run_notes(dir: &Path) -> Vec<RunNote> {
+/// Every invocation's note under `dir/runs`, in file-name order.
+pub(crate) fn read_run_notes(dir: &Path) -> Vec<RunNote> {
     let Ok(entries) = std::fs::read_dir(dir.join("runs")) else {
         return Vec::new();
     };
