@@ -124,6 +124,20 @@ pub struct EkfConfig {
     /// the anchored line ([`Linearization::FirstEstimates`](crate::Linearization)); the
     /// OC-EKF projects instead and ignores this.
     pub segment_jacobians_on_line: bool,
+    /// After each correction, a paired segment whose extent grew is merged with another
+    /// segment of the map that it now overlaps (within
+    /// [`segment_overlap_margin`](Self::segment_overlap_margin)) and whose pairing
+    /// constraint with it is compatible at the duplicate guard's confidence
+    /// ([`new_feature_confidence`](Self::new_feature_confidence), which it needs): the two
+    /// are one wall, mapped twice (a copy made from a scan that failed the gates, or two
+    /// pieces of a wall broken by occlusion), and are fused as map joining fuses a local
+    /// map's wall with the global one ([`SpMapFilter::fuse`](crate::SpMapFilter::fuse), the
+    /// newer marginalised into the older). Without it, an observation overlapping both
+    /// pairs with either, and a copy made from an inconsistent scan pulls the robot
+    /// (`docs/results.md`, "The presets now", the run looked at). `false` in every preset
+    /// for now; standard linearisation only.
+    #[serde(default)]
+    pub merge_duplicates: bool,
 }
 
 impl EkfConfig {
@@ -148,6 +162,7 @@ impl EkfConfig {
             segment_model_noise: [0.0, 0.0],
             linearization: crate::Linearization::Standard,
             segment_jacobians_on_line: false,
+            merge_duplicates: false,
         }
     }
 
@@ -201,6 +216,21 @@ impl EkfConfig {
                 why: "the reset turns every element's covariance after a correction, which \
                       moves the nullspace that first-estimates and observability-constrained \
                       Jacobians keep: use one or the other",
+            });
+        }
+        if self.merge_duplicates && self.linearization.keeps_anchors() {
+            return Err(EstimatorError::Config {
+                what: "merge_duplicates",
+                value: "true".into(),
+                why: "the fusion does not carry the anchors that first-estimates and \
+                      observability-constrained Jacobians keep",
+            });
+        }
+        if self.merge_duplicates && self.new_feature_confidence.is_none() {
+            return Err(EstimatorError::Config {
+                what: "merge_duplicates",
+                value: "true".into(),
+                why: "it merges at the duplicate guard's confidence: set new_feature_confidence",
             });
         }
         non_negative("segment_overlap_margin", self.segment_overlap_margin)?;
@@ -521,6 +551,46 @@ impl ShapeEkfConfig {
     /// [`EstimatorError::Config`] naming the bad field.
     pub fn validate(&self) -> Result<(), EstimatorError> {
         self.ekf.validate()?;
+        if self.ekf.merge_duplicates {
+            // Measured: on `two-loops` and `triangle` the Monte Carlo ANEES went to 702 and
+            // 501 with it (`docs/results.md`, merging duplicates).
+            return Err(EstimatorError::Config {
+                what: "merge_duplicates",
+                value: "true".into(),
+                why: "a merged wall's perfect shape relations are not carried into the wall \
+                      it becomes: not with shape constraints",
+            });
+        }
         self.shape.validate()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Merging duplicates is refused where it cannot work, with the field named.
+    #[test]
+    fn merging_duplicates_is_refused_where_it_cannot_work() {
+        let merge = EkfConfig { merge_duplicates: true, ..EkfConfig::robust() };
+        assert!(merge.validate().is_ok());
+        let refused = [
+            merge.with_linearization(crate::Linearization::FirstEstimates).validate(),
+            merge.with_linearization(crate::Linearization::ObservabilityConstrained).validate(),
+            EkfConfig { new_feature_confidence: None, ..merge }.validate(),
+            ShapeEkfConfig { ekf: merge, ..ShapeEkfConfig::robust() }.validate(),
+            crate::LocalMapsConfig { ekf: merge, ..crate::LocalMapsConfig::parallel() }.validate(),
+        ];
+        assert!(
+            crate::LocalMapsConfig { ekf: merge, ..crate::LocalMapsConfig::robust() }
+                .validate()
+                .is_ok()
+        );
+        for r in refused {
+            assert!(
+                matches!(r, Err(EstimatorError::Config { what: "merge_duplicates", .. })),
+                "{r:?}"
+            );
+        }
     }
 }

@@ -104,6 +104,14 @@ impl LocalMapsConfig {
         EkfConfig { unpaired_scan_inflation: self.unpaired_scan_inflation, ..self.ekf }
             .validate()?;
         self.shape.validate()?;
+        if self.local_shape_constraints && self.ekf.merge_duplicates {
+            return Err(EstimatorError::Config {
+                what: "merge_duplicates",
+                value: "true".into(),
+                why: "a merged wall's perfect shape relations are not carried into the wall \
+                      it becomes: not with local shape constraints",
+            });
+        }
         for (what, v) in
             [("max_distance", self.max_distance), ("max_heading_std", self.max_heading_std)]
         {

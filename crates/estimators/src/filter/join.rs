@@ -224,6 +224,44 @@ impl SpMapFilter {
         ))
     }
 
+    /// The segment of the map that segment element `e` duplicates, if any
+    /// ([`EkfConfig::merge_duplicates`](crate::EkfConfig::merge_duplicates)): among the
+    /// other segments that overlap it within the overlap margin, the one whose noise-free
+    /// pairing constraint with `e` has the smallest `hᵀ S⁻¹ h` below `thresholds[rows − 1]`
+    /// (rank-revealing at `tol`, as the fusion is).
+    ///
+    /// # Errors
+    /// An unsupported pairing.
+    pub(crate) fn duplicate_of(
+        &self,
+        e: usize,
+        thresholds: &[f64; 3],
+        tol: f64,
+    ) -> Result<Option<usize>, EstimatorError> {
+        let ee = &self.elements[e];
+        let Some((a, b)) = ee.extent.filter(|_| ee.kind == FeatureKind::Segment) else {
+            return Ok(None);
+        };
+        let Ok(seen) = Segment::new(ee.estimate, a, b) else { return Ok(None) };
+        let mut best: Option<(f64, usize)> = None;
+        for (f, ff) in self.elements.iter().enumerate() {
+            if f == e || ff.kind != FeatureKind::Segment {
+                continue;
+            }
+            let Some((c, d)) = ff.extent else { continue };
+            let Ok(map) = Segment::new(ff.estimate, c, d) else { continue };
+            if !map.overlaps(&seen, self.config.segment_overlap_margin) {
+                continue;
+            }
+            let (dim, h, _, blocks) = self.element_pairing(e, f)?;
+            let (d2, rows) = self.perfect_distance(&blocks, dim, &h, tol);
+            if rows > 0 && d2 < thresholds[rows - 1] && best.is_none_or(|(b, _)| d2 < b) {
+                best = Some((d2, f));
+            }
+        }
+        Ok(best.map(|(_, f)| f))
+    }
+
     /// Step 2 of [`join`](Self::join): associates the elements `new` (as observations) with
     /// the elements `old` (as map features) through `associator`. `base` and `base_pbb` (the
     /// base's pose and perturbation covariance before the absorption) widen the segments'

@@ -59,6 +59,10 @@ impl Association<'_> {
     }
 }
 
+/// Rank tolerance of the fusion of duplicates ([`EkfConfig::merge_duplicates`](crate::EkfConfig::merge_duplicates)), as map
+/// joining's default.
+const MERGE_TOLERANCE: f64 = 1e-9;
+
 impl SpMapFilter {
     /// The whole update of one scan: association through `associator`, one stacked EKF
     /// correction, the geometric update of segment extents (and re-centring), then new
@@ -197,9 +201,10 @@ impl SpMapFilter {
             }
             report.paired.push((pair.observation, self.elements[e].id));
         }
+        grown.sort_unstable();
+        grown.dedup();
+        let grown_ids: Vec<crate::FeatureId> = grown.iter().map(|&e| self.elements[e].id).collect();
         if let Some(threshold) = self.config.recenter_distance {
-            grown.sort_unstable();
-            grown.dedup();
             for e in grown {
                 self.recenter(e, threshold)?;
             }
@@ -249,6 +254,19 @@ impl SpMapFilter {
         }
         for i in to_add {
             report.added.push((i, self.augment(&observations[i])?));
+        }
+        // Last, since a fusion removes an element and `features` indexes them.
+        if let (true, Some(t)) = (self.config.merge_duplicates, self.new_feature_thresholds) {
+            // One wall mapped twice, now overlapping: fused, the newer into the older
+            // (`EkfConfig::merge_duplicates`).
+            for id in grown_ids {
+                let Some(e) = self.element_index(id) else { continue };
+                if let Some(f) = self.duplicate_of(e, &t, MERGE_TOLERANCE)? {
+                    let pair =
+                        if self.elements[e].id.0 > self.elements[f].id.0 { (e, f) } else { (f, e) };
+                    report.fused.extend(self.fuse(&[pair], MERGE_TOLERANCE)?.pairs);
+                }
+            }
         }
         report.ignored = ignored;
         Ok(report)
