@@ -59,8 +59,9 @@ impl Association<'_> {
     }
 }
 
-/// Rank tolerance of the fusion of duplicates ([`EkfConfig::merge_duplicates`](crate::EkfConfig::merge_duplicates)), as map
-/// joining's default.
+/// Rank tolerance of the fusion of duplicates
+/// ([`EkfConfig::merge_duplicates`](crate::EkfConfig::merge_duplicates)), as map joining's
+/// default.
 const MERGE_TOLERANCE: f64 = 1e-9;
 
 impl SpMapFilter {
