@@ -580,6 +580,7 @@ mod tests {
             EkfConfig { new_feature_confidence: None, ..merge }.validate(),
             ShapeEkfConfig { ekf: merge, ..ShapeEkfConfig::robust() }.validate(),
             crate::LocalMapsConfig { ekf: merge, ..crate::LocalMapsConfig::parallel() }.validate(),
+            crate::TreeConfig { ekf: merge, ..crate::TreeConfig::robust() }.validate(),
         ];
         assert!(
             crate::LocalMapsConfig { ekf: merge, ..crate::LocalMapsConfig::robust() }

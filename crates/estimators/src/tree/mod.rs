@@ -121,6 +121,14 @@ impl TreeConfig {
                 why: "the tree of transformations perturbs each link in its own frame",
             });
         }
+        if self.ekf.merge_duplicates {
+            return Err(EstimatorError::Config {
+                what: "merge_duplicates",
+                value: "true".into(),
+                why: "not in the tree yet: its update is its own, and a fusion of walls in two \
+                      frames goes through the chain",
+            });
+        }
         Ok(())
     }
 }
