@@ -601,17 +601,10 @@ mod tests {
         let before = json(&cell_file(&one, &cells[0].key));
         std::fs::remove_file(cell_file(&one, &cells[0].key)).expect("remove");
         with(&["--jobs", "1", "--resume"], "one");
-        let notes: Vec<PathBuf> = std::fs::read_dir(one.join("runs"))
-            .expect("runs")
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| {
-                p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("matrix-run"))
-            })
-            .collect();
+        let notes = report::read_run_notes(&one);
         assert_eq!(notes.len(), 1, "the same cells keep one note: {notes:?}");
-        let note = json(&notes[0]);
-        assert_eq!(note["ran"].as_u64(), Some(1), "{note}");
-        assert_eq!(note["skipped"].as_u64(), Some(3), "{note}");
+        assert_eq!(notes[0].ran, 1, "{notes:?}");
+        assert_eq!(notes[0].skipped, 3, "{notes:?}");
         let after = json(&cell_file(&one, &cells[0].key));
         assert!(crate::compare::differences(&before, &after).is_empty());
         std::fs::remove_dir_all(&base).ok();
