@@ -204,7 +204,12 @@ impl SpMapFilter {
         }
         grown.sort_unstable();
         grown.dedup();
-        let grown_ids: Vec<crate::FeatureId> = grown.iter().map(|&e| self.elements[e].id).collect();
+        // Ids, since re-centring and new features come before the merge, which needs them.
+        let grown_ids: Vec<crate::FeatureId> = if self.config.merge_duplicates {
+            grown.iter().map(|&e| self.elements[e].id).collect()
+        } else {
+            Vec::new()
+        };
         if let Some(threshold) = self.config.recenter_distance {
             for e in grown {
                 self.recenter(e, threshold)?;
