@@ -149,13 +149,31 @@ impl LineFit {
         })
     }
 
-    /// The same line with its direction reversed if it points against `towards`.
-    pub(crate) fn oriented(mut self, towards: &Vector2<f64>) -> Self {
-        if self.direction.dot(towards) < 0.0 {
-            self.direction = -self.direction;
-            self.normal = -self.normal;
+    /// The same line directed so that the sensor, at the origin of the points' frame, is on
+    /// its left (on the normal's side): a wall's face is seen from the free space in front of
+    /// it, so every segment of one face gets the same direction, whatever the order of the
+    /// points, and the two faces of a wall get opposite ones
+    /// (`EkfConfig::one_sided_segments` of the estimators). A line through the sensor (seen
+    /// edge on, no side) falls back to [`oriented`](Self::oriented) `towards`.
+    pub(crate) fn facing_sensor(self, towards: &Vector2<f64>) -> Self {
+        let side = -self.centroid.dot(&self.normal);
+        if side.is_finite() && side.abs() > 1e-12 * (1.0 + self.centroid.norm()) {
+            if side < 0.0 { self.reversed() } else { self }
+        } else {
+            self.oriented(towards)
         }
+    }
+
+    /// The same line with its direction reversed.
+    fn reversed(mut self) -> Self {
+        self.direction = -self.direction;
+        self.normal = -self.normal;
         self
+    }
+
+    /// The same line with its direction reversed if it points against `towards`.
+    pub(crate) fn oriented(self, towards: &Vector2<f64>) -> Self {
+        if self.direction.dot(towards) < 0.0 { self.reversed() } else { self }
     }
 
     /// Signed distance of `p` from the line (positive on the normal's side).

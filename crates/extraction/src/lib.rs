@@ -27,8 +27,8 @@
 //! // In the robot frame: the line y = 2, its frame at the middle of the extent (to well
 //! // within the noise the configuration assumes, 1 cm).
 //! assert!((wall.segment.frame().y - 2.0).abs() < 1e-3);
-//! // Its x axis runs from the first beam's point to the last's (here towards −x), so its
-//! // y axis faces the sensor.
+//! // Its x axis is directed with the sensor on its left (here towards −x): its y axis faces
+//! // the sensor, whatever way the laser sweeps.
 //! let theta = wall.segment.frame().theta;
 //! assert!(segslam_geometry::angle_diff(theta, std::f64::consts::PI).abs() < 1e-3);
 //! assert!(wall.segment.offset_of(&robot_from_sensor.translation()) > 0.0);

@@ -218,3 +218,57 @@ fn segments_are_in_the_robot_frame_facing_the_sensor() {
         }
     }
 }
+
+/// A laser that sweeps clockwise (a negative angle increment, as a laser mounted upside down
+/// reports) gives the same segments with the same frames, directed with the sensor on their
+/// left: a wall's face has one direction whatever the laser, which the estimators'
+/// one-sided segments rely on (the clustering puts the beams in angular order and the fit
+/// directs each line by the sensor's side).
+#[test]
+fn a_clockwise_sweep_gives_the_same_segment_frames() {
+    let laser = LaserConfig { range_sigma: 0.0, ..LaserConfig::beams_361() };
+    let config = ExtractionConfig { range_sigma: 1e-7, ..ExtractionConfig::for_360_beams() };
+    let extractor = Extractor::new(config).expect("valid");
+    let world = room(true);
+    for (k, pose) in
+        [Pose2::new(1.0, 0.5, 0.3), Pose2::new(-3.0, 2.0, 2.5), Pose2::new(2.0, -2.0, -1.2)]
+            .iter()
+            .enumerate()
+    {
+        let s = scan(&world, &laser, pose, k as u64);
+        let ccw = extractor.extract(&s.scan);
+        let mut angles = s.scan.angles.clone();
+        let mut ranges = s.scan.ranges.clone();
+        angles.reverse();
+        ranges.reverse();
+        let reversed = segslam_geometry::LaserScan::new(
+            s.scan.timestamp,
+            angles,
+            ranges,
+            s.scan.range_min,
+            s.scan.range_max,
+            s.scan.robot_from_sensor,
+        )
+        .expect("valid scan");
+        let cw = extractor.extract(&reversed);
+        assert!(ccw.segments.len() >= 2, "pose {k}: {} segments", ccw.segments.len());
+        assert_eq!(ccw.segments.len(), cw.segments.len(), "pose {k}");
+        let sensor = s.scan.robot_from_sensor.translation();
+        for a in &ccw.segments {
+            let fa = a.segment.frame();
+            // Its twin: the segment of the clockwise scan on the same line.
+            let b = cw
+                .segments
+                .iter()
+                .find(|b| {
+                    let m = fa.translation();
+                    b.segment.offset_of(&m).abs() < 1e-6
+                        && (b.segment.frame().theta - fa.theta).sin().abs() < 1e-6
+                })
+                .unwrap_or_else(|| panic!("pose {k}: no twin of {fa:?}"));
+            let d = segslam_geometry::angle_diff(b.segment.frame().theta, fa.theta);
+            assert!(d.abs() < 1e-6, "pose {k}: the clockwise segment faces the other way");
+            assert!(b.segment.offset_of(&sensor) > 0.0 && a.segment.offset_of(&sensor) > 0.0);
+        }
+    }
+}

@@ -72,14 +72,15 @@ impl Work {
         self.prefix[e].sub(&self.prefix[s])
     }
 
-    /// The TLS fit of points `s..e` (one cluster), directed from the first to the last point.
+    /// The TLS fit of points `s..e` (one cluster), directed with the sensor on its left (from
+    /// the first to the last point: the points are in counter-clockwise order).
     pub(super) fn fit(&self, s: usize, e: usize) -> Option<LineFit> {
         if e < s + 2 {
             return None;
         }
         let m = self.prefix[e].sub(&self.prefix[s]);
         let origin = self.p[self.cluster_start[s]];
-        LineFit::from_moments(&m, &origin).map(|f| f.oriented(&(self.p[e - 1] - self.p[s])))
+        LineFit::from_moments(&m, &origin).map(|f| f.facing_sensor(&(self.p[e - 1] - self.p[s])))
     }
 }
 
