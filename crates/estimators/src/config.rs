@@ -138,6 +138,17 @@ pub struct EkfConfig {
     /// for now; standard linearisation only.
     #[serde(default)]
     pub merge_duplicates: bool,
+    /// A wall is seen from one side: a segment pairs only with a segment that faces the same
+    /// way. A laser sees a wall's face from the free space in front of it, and the two faces
+    /// of one wall are two lines the wall's thickness apart (1.3 m for some of Belgioioso
+    /// Castle's); pairing an observation of one face with the map's other face pulls the
+    /// robot by that thickness. The extraction (`segslam-extraction`) orients every segment
+    /// with the sensor on its left, so two segments of one face have frames whose headings differ by less than π/2 and two faces
+    /// by about π. With it, the segments' geometric gate (of scans, of joins and of the
+    /// tree) and the merge of duplicates refuse a pair facing opposite ways; without it,
+    /// segments pair modulo π, as zero-thickness walls do (the simulator's).
+    #[serde(default)]
+    pub one_sided_segments: bool,
 }
 
 impl EkfConfig {
@@ -163,6 +174,7 @@ impl EkfConfig {
             linearization: crate::Linearization::Standard,
             segment_jacobians_on_line: false,
             merge_duplicates: false,
+            one_sided_segments: false,
         }
     }
 

@@ -327,3 +327,34 @@ fn model_noise_is_added_to_every_observed_segment() {
     let bad = EkfConfig { segment_model_noise: [-0.1, 0.0], ..EkfConfig::paper() };
     assert!(GlobalEkf::new(bad, &start([1e-4, 1e-4, 1e-5])).is_err());
 }
+
+/// One-sided segments ([`EkfConfig::one_sided_segments`]): the far face of a wall 0.3 m thick,
+/// seen through a door from a robot whose position is uncertain by 0.3 m, fits the near
+/// face's line statistically and pairs with it when segments pair modulo π; with one-sided
+/// segments it faces the other way (the sensor on its left, as the extraction orients every
+/// segment) and becomes a feature of its own.
+#[test]
+fn with_one_sided_segments_the_other_face_of_a_wall_is_a_feature_of_its_own() {
+    let jcbb = Jcbb::new(JcbbConfig::paper()).expect("jcbb");
+    for one_sided in [false, true] {
+        let config = EkfConfig { one_sided_segments: one_sided, ..no_recentring() };
+        let mut ekf = GlobalEkf::new(config, &start([1e-4, 1e-4, 1e-5])).expect("ekf");
+        // The south face y = 1 seen from the origin, directed +x: the sensor on its left.
+        ekf.update(&[seen(Pose2::new(0.0, 1.0, 0.0), -2.0, 2.0, 1)], &jcbb).expect("adds");
+        assert_eq!(ekf.features().len(), 1);
+        // 2 m north (σ 0.3 m across the wall), the north face y = 1.3: in the robot frame the
+        // line y = −0.7, directed −x with the sensor on its left.
+        let q = Matrix3::from_diagonal(&[0.09, 0.09, 1e-6].into());
+        ekf.predict(&Pose2::new(0.0, 2.0, 0.0), &q).expect("predict");
+        let back = seen(Pose2::new(0.0, -0.7, std::f64::consts::PI), -2.0, 2.0, 2);
+        let report = ekf.update(&[back], &jcbb).expect("update");
+        if one_sided {
+            assert!(report.paired.is_empty(), "paired with the other face: {report:?}");
+            assert_eq!(report.added.len(), 1);
+            assert_eq!(ekf.features().len(), 2);
+        } else {
+            assert_eq!(report.paired.len(), 1, "{report:?}");
+            assert_eq!(ekf.features().len(), 1);
+        }
+    }
+}

@@ -250,7 +250,9 @@ impl SpMapFilter {
             }
             let Some((c, d)) = ff.extent else { continue };
             let Ok(map) = Segment::new(ff.estimate, c, d) else { continue };
-            if !map.overlaps(&seen, self.config.segment_overlap_margin) {
+            if !super::view::faces_agree(&self.config, &map, &seen)
+                || !map.overlaps(&seen, self.config.segment_overlap_margin)
+            {
                 continue;
             }
             let (dim, h, _, blocks) = self.element_pairing(e, f)?;

@@ -3,7 +3,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 use segslam_association::{CompatibilityModel, Hypothesis, Innovation, Pairing};
-use segslam_geometry::{FeatureKind, Observation, Pose2, Segment};
+use segslam_geometry::{FeatureKind, Observation, Pose2, Segment, wrap_angle};
 
 use super::{JacobianBlock, SpMapFilter};
 use crate::measurement::MeasurementLinearization;
@@ -16,7 +16,8 @@ const POINT_GATE_SIGMAS: f64 = 10.0;
 /// Whether segment `seen` overlaps `map` within `segment_overlap_margin +
 /// segment_overlap_sigmas · σ`, `σ` the largest standard deviation along `map` of an
 /// endpoint of `seen` due to the uncertainty `cov` (additive) of the frame `origin` it was
-/// seen from: the robot for a scan, the local map's base for a join.
+/// seen from: the robot for a scan, the local map's base for a join; and, with
+/// [`EkfConfig::one_sided_segments`], whether the two face the same way ([`faces_agree`]).
 pub(crate) fn overlap_gate(
     config: &EkfConfig,
     map: &Segment,
@@ -24,6 +25,9 @@ pub(crate) fn overlap_gate(
     origin: &Pose2,
     cov: &Matrix3<f64>,
 ) -> bool {
+    if !faces_agree(config, map, seen) {
+        return false;
+    }
     let mut margin = config.segment_overlap_margin;
     if config.segment_overlap_sigmas > 0.0 {
         let u = map.direction();
@@ -42,6 +46,14 @@ pub(crate) fn overlap_gate(
         }
     }
     map.overlaps(seen, margin)
+}
+
+/// Whether `map` and `seen` may be one wall face: always, but with
+/// [`EkfConfig::one_sided_segments`], where their frames' headings must differ by at most π/2
+/// (the extraction orients every segment with the sensor on its left).
+pub(crate) fn faces_agree(config: &EkfConfig, map: &Segment, seen: &Segment) -> bool {
+    !config.one_sided_segments
+        || wrap_angle(map.frame().theta - seen.frame().theta).abs() <= std::f64::consts::FRAC_PI_2
 }
 
 /// Checks that a hypothesis fits `n` observations and `m` features.
