@@ -592,13 +592,13 @@ mod tests {
             EkfConfig { new_feature_confidence: None, ..merge }.validate(),
             ShapeEkfConfig { ekf: merge, ..ShapeEkfConfig::robust() }.validate(),
             crate::LocalMapsConfig { ekf: merge, ..crate::LocalMapsConfig::parallel() }.validate(),
-            crate::TreeConfig { ekf: merge, ..crate::TreeConfig::robust() }.validate(),
         ];
         assert!(
             crate::LocalMapsConfig { ekf: merge, ..crate::LocalMapsConfig::robust() }
                 .validate()
                 .is_ok()
         );
+        assert!(crate::TreeConfig { ekf: merge, ..crate::TreeConfig::robust() }.validate().is_ok());
         for r in refused {
             assert!(
                 matches!(r, Err(EstimatorError::Config { what: "merge_duplicates", .. })),

@@ -88,7 +88,7 @@ pub use perfect::PerfectOutcome;
 pub use rows::{JacobianBlock, MeasurementBatch, MeasurementRef};
 pub use update::Association;
 pub(crate) use update::{recover, with_model_noise};
-pub(crate) use view::{check_hypothesis, overlap_gate};
+pub(crate) use view::{check_hypothesis, faces_agree, overlap_gate};
 
 /// Refuses a configuration with first-estimates or observability-constrained Jacobians for
 /// an estimator (`what`) that does not keep them yet.

@@ -37,6 +37,7 @@ use segslam_association::{Associator, CompatibilityModel};
 use segslam_geometry::{FeatureKind, Gaussian, Observation, Pose2};
 use serde::{Deserialize, Serialize};
 
+mod merge;
 mod view;
 
 use view::TreeView;
@@ -119,14 +120,6 @@ impl TreeConfig {
                 what: "state_form",
                 value: "additive".into(),
                 why: "the tree of transformations perturbs each link in its own frame",
-            });
-        }
-        if self.ekf.merge_duplicates {
-            return Err(EstimatorError::Config {
-                what: "merge_duplicates",
-                value: "true".into(),
-                why: "not in the tree yet: its update is its own, and a fusion of walls in two \
-                      frames goes through the chain",
             });
         }
         Ok(())
@@ -433,11 +426,14 @@ impl Estimator for Tree {
         }
         // The geometric update of the paired segments, seen from the corrected chain.
         let chain = if batch.is_empty() { chain } else { self.chain()?.clone() };
+        let mut grown = Vec::new();
         for p in hyp.pairs() {
             let e = features[p.feature];
             let id = self.filter.elements()[e].id;
             let a = self.frame_of.get(&id).map_or(0, |k| k + 1);
-            self.filter.extend_seen_from(e, &observations[p.observation], &chain.poses[a]);
+            if self.filter.extend_seen_from(e, &observations[p.observation], &chain.poses[a]) {
+                grown.push(id);
+            }
             if let Some(threshold) = config.recenter_distance {
                 self.filter.recenter(e, threshold)?;
             }
@@ -477,6 +473,11 @@ impl Estimator for Tree {
             let touched: Vec<usize> = last.into_iter().chain(before..self.filter.dim()).collect();
             self.drop_cross_frame_blocks(&touched)?;
             self.cache.take();
+        }
+        // Last, since a fusion removes a feature (`EkfConfig::merge_duplicates`).
+        if let (true, Some(t)) = (config.merge_duplicates, thresholds) {
+            grown.dedup();
+            report.fused = self.merge_grown(&grown, &t)?;
         }
         Ok(report)
     }
