@@ -87,7 +87,7 @@ pub use observability::Linearization;
 pub use perfect::PerfectOutcome;
 pub use rows::{JacobianBlock, MeasurementBatch, MeasurementRef};
 pub use update::Association;
-pub(crate) use update::{recover, with_model_noise};
+pub(crate) use update::{MERGE_TOLERANCE, recover, with_model_noise};
 pub(crate) use view::{check_hypothesis, faces_agree, overlap_gate};
 
 /// Refuses a configuration with first-estimates or observability-constrained Jacobians for

@@ -61,8 +61,8 @@ impl Association<'_> {
 
 /// Rank tolerance of the fusion of duplicates
 /// ([`EkfConfig::merge_duplicates`](crate::EkfConfig::merge_duplicates)), as map joining's
-/// default.
-const MERGE_TOLERANCE: f64 = 1e-9;
+/// default; the tree's merge takes it too.
+pub(crate) const MERGE_TOLERANCE: f64 = 1e-9;
 
 impl SpMapFilter {
     /// The whole update of one scan: association through `associator`, one stacked EKF

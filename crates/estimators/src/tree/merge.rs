@@ -17,11 +17,8 @@ use nalgebra::{Matrix2, Vector3};
 use segslam_geometry::{FeatureKind, Observation, Pose2, Segment, pairing_constraint};
 
 use super::Tree;
-use crate::filter::{JacobianBlock, MeasurementBatch, faces_agree};
+use crate::filter::{JacobianBlock, MERGE_TOLERANCE, MeasurementBatch, faces_agree};
 use crate::{EstimatorError, FeatureId};
-
-/// Rank tolerance of the merge's perfect constraint (as the global EKF's).
-const MERGE_TOLERANCE: f64 = 1e-9;
 
 /// The constraint that two segments are one wall: its rows, `ĥ` and its Jacobian blocks.
 struct Constraint {
@@ -33,8 +30,9 @@ struct Constraint {
 }
 
 impl Tree {
-    /// The chain index of a feature's frame (`0` the world, `k + 1` for `frames[k]`).
-    fn chain_index(&self, id: FeatureId) -> Option<usize> {
+    /// The chain index of a feature's frame (`0` the world, `k + 1` for `frames[k]`), as the
+    /// update and the view index `Chain::poses`.
+    pub(super) fn chain_index(&self, id: FeatureId) -> Option<usize> {
         self.frame_of.get(&id).map(|k| k + 1)
     }
 

@@ -430,7 +430,7 @@ impl Estimator for Tree {
         for p in hyp.pairs() {
             let e = features[p.feature];
             let id = self.filter.elements()[e].id;
-            let a = self.frame_of.get(&id).map_or(0, |k| k + 1);
+            let a = self.chain_index(id).unwrap_or(0);
             if self.filter.extend_seen_from(e, &observations[p.observation], &chain.poses[a]) {
                 grown.push(id);
             }

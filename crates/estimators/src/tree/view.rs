@@ -157,7 +157,7 @@ impl TreeView<'_> {
     /// The chain index `a` of feature `j`'s frame (its links are `a..=m`).
     fn frame(&self, j: usize) -> Option<usize> {
         let el = self.tree.filter.elements().get(*self.features.get(j)?)?;
-        self.tree.frame_of.get(&el.id).map(|k| k + 1)
+        self.tree.chain_index(el.id)
     }
 
     pub(super) fn lin(
